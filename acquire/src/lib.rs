@@ -1,0 +1,1 @@
+//! The on-cart acquisition runtime (receive, timestamp, record, publish).

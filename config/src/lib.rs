@@ -1,0 +1,1 @@
+//! truthcart configuration (see the crate README section in the top-level README).

@@ -1,0 +1,1 @@
+//! truthcart fusion: scans and frames in, a geo-tagged image database out.

@@ -1,0 +1,10 @@
+//! truthcart's hardware abstraction layer.
+//!
+//! Everything that touches a sensor's bytes lives here: the Velodyne wire format and
+//! calibration, pcap capture files, the Ladybug3 frame layout and its libdc1394 driver, and
+//! the small source traits ([`source`]) that the real drivers, the recording replays and the
+//! simulator all implement, so that nothing above the HAL can tell them apart.
+
+pub mod pcap;
+pub mod source;
+pub mod velodyne;
