@@ -1,1 +1,77 @@
-//! Shared helpers for the end-to-end tests.
+//! Shared helpers for the end-to-end tests: where the real `truthcart` binary, the peers'
+//! Python and the shared sensor data are, and running a command with a readable failure.
+
+use std::path::{Path, PathBuf};
+use std::process::{Command, Output};
+
+/// The repository root (this crate sits in `tests/`).
+pub fn repo_root() -> PathBuf {
+    Path::new(env!("CARGO_MANIFEST_DIR"))
+        .parent()
+        .expect("tests/ has a parent")
+        .to_path_buf()
+}
+
+/// A file under `../shared/data/` (the read-only sensor data beside the repository).
+pub fn shared_data(relative: &str) -> PathBuf {
+    let path = repo_root().join("../shared/data").join(relative);
+    assert!(path.exists(), "shared data file {} is missing", path.display());
+    path
+}
+
+/// The `truthcart` binary of the same build profile as this test (scripts/test builds it
+/// before running the tests: `cargo test` alone does not build other packages' binaries).
+pub fn truthcart_bin() -> PathBuf {
+    // The test executable lives in target/<profile>/deps/; the binary in target/<profile>/.
+    let exe = std::env::current_exe().expect("current test executable");
+    let profile_dir = exe
+        .parent()
+        .and_then(Path::parent)
+        .expect("test executable sits in target/<profile>/deps");
+    let bin = profile_dir.join("truthcart");
+    assert!(
+        bin.exists(),
+        "{} not built: run scripts/test, or `cargo build --release --bin truthcart` first",
+        bin.display()
+    );
+    bin
+}
+
+/// The Python interpreter of the test venv that holds the peers (velodyne-decoder, ...).
+pub fn peer_python() -> PathBuf {
+    let python = std::env::var_os("TRUTHCART_PYTHON")
+        .map(PathBuf::from)
+        .unwrap_or_else(|| repo_root().join(".venv/bin/python"));
+    assert!(
+        python.exists(),
+        "peer Python {} not found: run scripts/test (it creates .venv via scripts/setup --test)",
+        python.display()
+    );
+    python
+}
+
+/// A script under `scripts/`.
+pub fn script(relative: &str) -> PathBuf {
+    repo_root().join("scripts").join(relative)
+}
+
+/// Runs `cmd`, asserting success; returns its output. On failure the panic shows the
+/// command line, exit status, stdout and stderr.
+pub fn run_ok(cmd: &mut Command) -> Output {
+    let output = run(cmd);
+    assert!(
+        output.status.success(),
+        "{:?} failed with {}\n--- stdout\n{}\n--- stderr\n{}",
+        cmd,
+        output.status,
+        String::from_utf8_lossy(&output.stdout),
+        String::from_utf8_lossy(&output.stderr)
+    );
+    output
+}
+
+/// Runs `cmd` to completion and returns its output, whatever the exit status.
+pub fn run(cmd: &mut Command) -> Output {
+    cmd.output()
+        .unwrap_or_else(|e| panic!("could not start {cmd:?}: {e}"))
+}

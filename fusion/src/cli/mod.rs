@@ -1,5 +1,7 @@
 //! Command-line front end: argument parsing and dispatch to the library crates.
 
+pub mod config;
+
 use std::process::ExitCode;
 
 use clap::{Parser, Subcommand};
@@ -13,7 +15,13 @@ pub struct Cli {
 }
 
 #[derive(Debug, Subcommand)]
-pub enum Command {}
+pub enum Command {
+    /// Print or validate the cart configuration.
+    Config {
+        #[command(subcommand)]
+        cmd: config::ConfigCommand,
+    },
+}
 
 /// Logs go to stderr through `env_logger` (RUST_LOG, default `info`); under systemd stderr is
 /// the journal, so no timestamps are added when `JOURNAL_STREAM` is set.
@@ -27,5 +35,7 @@ pub fn init_logging() {
 }
 
 pub fn run(cli: Cli) -> anyhow::Result<ExitCode> {
-    match cli.command {}
+    match cli.command {
+        Command::Config { cmd } => config::run(cmd),
+    }
 }

@@ -1,0 +1,110 @@
+//! `[fusion]`: LIDAR odometry and smoother tuning.
+
+use serde::{Deserialize, Serialize};
+
+use crate::checks::Checks;
+
+/// `[fusion]`: parameters of the scan registration (KISS-ICP style) and of the smoother.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(default, deny_unknown_fields)]
+pub struct FusionConfig {
+    /// Remove the motion distortion within each scan before registering it.
+    pub odometry_deskew: bool,
+    /// Voxel edge of the downsampled scan and the local map, metres.
+    pub odometry_voxel_size_m: f64,
+    /// Points kept per voxel of the local map.
+    pub odometry_max_points_per_voxel: u32,
+    /// Radius of the local map around the cart, metres.
+    pub odometry_local_map_radius_m: f64,
+    /// Correspondence threshold before the adaptive threshold has seen motion, metres.
+    pub odometry_initial_threshold_m: f64,
+    /// Motion below which a scan does not update the adaptive threshold, metres.
+    pub odometry_min_motion_m: f64,
+    /// Iteration cap of one registration.
+    pub odometry_max_iterations: u32,
+    /// Registration stops when the update is below this (norm of the se(3) increment).
+    pub odometry_convergence: f64,
+    /// Incremental smoother: relinearize variables whose update exceeds this.
+    pub smoother_relinearize_threshold: f64,
+    /// Incremental smoother: check for relinearization every this many updates.
+    pub smoother_relinearize_skip: u32,
+    /// Run a batch optimization over the whole graph after the run ends.
+    pub batch_after_run: bool,
+}
+
+impl Default for FusionConfig {
+    fn default() -> Self {
+        FusionConfig {
+            odometry_deskew: true,
+            odometry_voxel_size_m: 0.25,
+            odometry_max_points_per_voxel: 20,
+            odometry_local_map_radius_m: 60.0,
+            odometry_initial_threshold_m: 2.0,
+            odometry_min_motion_m: 0.1,
+            odometry_max_iterations: 500,
+            odometry_convergence: 1e-4,
+            smoother_relinearize_threshold: 0.1,
+            smoother_relinearize_skip: 1,
+            batch_after_run: true,
+        }
+    }
+}
+
+impl FusionConfig {
+    pub(crate) fn check(&self, c: &mut Checks) {
+        c.range(
+            "fusion.odometry_voxel_size_m",
+            self.odometry_voxel_size_m,
+            0.01,
+            5.0,
+        );
+        c.range(
+            "fusion.odometry_max_points_per_voxel",
+            self.odometry_max_points_per_voxel,
+            1,
+            1000,
+        );
+        c.range(
+            "fusion.odometry_local_map_radius_m",
+            self.odometry_local_map_radius_m,
+            1.0,
+            500.0,
+        );
+        c.range(
+            "fusion.odometry_initial_threshold_m",
+            self.odometry_initial_threshold_m,
+            0.01,
+            20.0,
+        );
+        c.range(
+            "fusion.odometry_min_motion_m",
+            self.odometry_min_motion_m,
+            0.0,
+            10.0,
+        );
+        c.range(
+            "fusion.odometry_max_iterations",
+            self.odometry_max_iterations,
+            1,
+            10_000,
+        );
+        c.range(
+            "fusion.odometry_convergence",
+            self.odometry_convergence,
+            1e-12,
+            1.0,
+        );
+        c.range(
+            "fusion.smoother_relinearize_threshold",
+            self.smoother_relinearize_threshold,
+            0.0,
+            10.0,
+        );
+        c.range(
+            "fusion.smoother_relinearize_skip",
+            self.smoother_relinearize_skip,
+            1,
+            1000,
+        );
+    }
+}

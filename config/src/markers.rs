@@ -1,0 +1,262 @@
+//! `[markers]`: the ArUco markers on the walls and how a detection becomes a bearing and a range.
+
+use std::path::PathBuf;
+
+use serde::{Deserialize, Serialize};
+
+use crate::camera::SensorId;
+use crate::checks::Checks;
+
+/// An OpenCV predefined ArUco dictionary: `NxN_count` = N x N bits, `count` distinct IDs.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default, Serialize, Deserialize)]
+#[allow(missing_docs)] // the variants are exactly their names
+pub enum ArucoDictionary {
+    #[serde(rename = "4x4_50")]
+    D4x4_50,
+    #[serde(rename = "4x4_100")]
+    D4x4_100,
+    #[serde(rename = "4x4_250")]
+    D4x4_250,
+    #[serde(rename = "4x4_1000")]
+    D4x4_1000,
+    #[serde(rename = "5x5_50")]
+    D5x5_50,
+    #[serde(rename = "5x5_100")]
+    D5x5_100,
+    #[serde(rename = "5x5_250")]
+    D5x5_250,
+    #[serde(rename = "5x5_1000")]
+    D5x5_1000,
+    #[serde(rename = "6x6_50")]
+    D6x6_50,
+    #[serde(rename = "6x6_100")]
+    D6x6_100,
+    #[default]
+    #[serde(rename = "6x6_250")]
+    D6x6_250,
+    #[serde(rename = "6x6_1000")]
+    D6x6_1000,
+    #[serde(rename = "7x7_50")]
+    D7x7_50,
+    #[serde(rename = "7x7_100")]
+    D7x7_100,
+    #[serde(rename = "7x7_250")]
+    D7x7_250,
+    #[serde(rename = "7x7_1000")]
+    D7x7_1000,
+    /// The original ArUco library's dictionary (5x5, 1024 IDs).
+    #[serde(rename = "aruco_original")]
+    ArucoOriginal,
+}
+
+impl ArucoDictionary {
+    const ALL: [ArucoDictionary; 17] = [
+        ArucoDictionary::D4x4_50,
+        ArucoDictionary::D4x4_100,
+        ArucoDictionary::D4x4_250,
+        ArucoDictionary::D4x4_1000,
+        ArucoDictionary::D5x5_50,
+        ArucoDictionary::D5x5_100,
+        ArucoDictionary::D5x5_250,
+        ArucoDictionary::D5x5_1000,
+        ArucoDictionary::D6x6_50,
+        ArucoDictionary::D6x6_100,
+        ArucoDictionary::D6x6_250,
+        ArucoDictionary::D6x6_1000,
+        ArucoDictionary::D7x7_50,
+        ArucoDictionary::D7x7_100,
+        ArucoDictionary::D7x7_250,
+        ArucoDictionary::D7x7_1000,
+        ArucoDictionary::ArucoOriginal,
+    ];
+
+    /// OpenCV's `PredefinedDictionaryType` value (`DICT_6X6_250` = 10, ...), for
+    /// `getPredefinedDictionary`.
+    pub fn opencv_id(self) -> i32 {
+        ArucoDictionary::ALL
+            .iter()
+            .position(|&d| d == self)
+            .map_or(0, |i| i as i32)
+    }
+
+    /// Number of distinct marker IDs (valid IDs are `0..id_count()`).
+    pub fn id_count(self) -> u32 {
+        match self {
+            ArucoDictionary::ArucoOriginal => 1024,
+            d => [50, 100, 250, 1000][(d.opencv_id() % 4) as usize],
+        }
+    }
+
+    /// Bits per marker side (4..=7; 5 for the original dictionary).
+    pub fn bits(self) -> u32 {
+        match self {
+            ArucoDictionary::ArucoOriginal => 5,
+            d => 4 + (d.opencv_id() / 4) as u32,
+        }
+    }
+}
+
+/// What to do with a detected marker whose ID is not in the landmark survey.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default, Serialize, Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum UnknownIds {
+    /// Drop its measurements.
+    Ignore,
+    /// Add it to the graph as a landmark without a prior: it still closes loops, and its
+    /// position is estimated.
+    #[default]
+    AddUnprimed,
+}
+
+/// How the range to a marker is measured.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default, Serialize, Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum RangeMethod {
+    /// The thesis method: pixel area of the marker's 4-corner polygon through the fitted
+    /// `range_model` (valid only for the camera it was fitted on).
+    #[default]
+    AreaRat12,
+    /// Marker pose from the 4 corners and the known side length (PnP): no per-camera fit.
+    Pnp,
+}
+
+/// `[markers.range_model]`: the "rat12" model `d = (p1*a + p2) / (a^2 + q1*a + q2)`, range `d`
+/// in metres from the marker's pixel area `a` in px^2, with a Gaussian noise model of its
+/// residual. Defaults: fitted on the thesis data for the 82 mm marker.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(default, deny_unknown_fields)]
+pub struct RangeModel {
+    /// Numerator coefficient of `a`, m*px^2.
+    pub p1: f64,
+    /// Numerator constant, m*px^4.
+    pub p2: f64,
+    /// Denominator coefficient of `a`, px^2.
+    pub q1: f64,
+    /// Denominator constant, px^4.
+    pub q2: f64,
+    /// Mean of the range residual (measured - true), metres.
+    pub mu_m: f64,
+    /// Standard deviation of the range residual, metres.
+    pub sigma_m: f64,
+}
+
+impl Default for RangeModel {
+    fn default() -> Self {
+        RangeModel::MARKER_82MM
+    }
+}
+
+impl RangeModel {
+    /// The thesis fit for its 82 mm markers (the default).
+    pub const MARKER_82MM: RangeModel = RangeModel {
+        p1: 6285.94,
+        p2: 4142886.5,
+        q1: 7181.78,
+        q2: 784966.9,
+        mu_m: -0.0042,
+        sigma_m: 0.0311,
+    };
+
+    /// The thesis fit for its 55 mm markers.
+    pub const MARKER_55MM: RangeModel = RangeModel {
+        p1: 3289.13,
+        p2: 1258047.9,
+        q1: 5262.79,
+        q2: 208447.7,
+        mu_m: 0.0014,
+        sigma_m: 0.0229,
+    };
+
+    /// Modelled range for a marker of pixel area `area_px2`, metres (before removing `mu_m`).
+    pub fn range_m(&self, area_px2: f64) -> f64 {
+        let a = area_px2;
+        (self.p1 * a + self.p2) / (a * a + self.q1 * a + self.q2)
+    }
+
+    fn check(&self, c: &mut Checks) {
+        for (k, v) in [
+            ("markers.range_model.p1", self.p1),
+            ("markers.range_model.p2", self.p2),
+            ("markers.range_model.q1", self.q1),
+            ("markers.range_model.q2", self.q2),
+        ] {
+            c.range(k, v, -1e12, 1e12);
+        }
+        c.range("markers.range_model.mu_m", self.mu_m, -1.0, 1.0);
+        c.range("markers.range_model.sigma_m", self.sigma_m, 0.0001, 10.0);
+    }
+}
+
+/// `[markers]`: the marker set, the survey, and how detections become measurements.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(default, deny_unknown_fields)]
+pub struct MarkersConfig {
+    /// ArUco dictionary the markers were printed from.
+    pub dictionary: ArucoDictionary,
+    /// Printed side length of the black square, metres.
+    pub side_length_m: f64,
+    /// Height of the marker centres above the floor, metres.
+    pub height_m: f64,
+    /// Landmark survey CSV (marker ID and position in the environment frame); `None` = no
+    /// survey, every marker is unknown.
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub landmarks: Option<PathBuf>,
+    /// What to do with markers that are not in the survey.
+    pub unknown_ids: UnknownIds,
+    /// How the range is measured.
+    pub range_method: RangeMethod,
+    /// A detection is a keyframe candidate while the marker centre is within this distance of
+    /// the image centre, pixels.
+    pub keyframe_threshold_px: f64,
+    /// Sensors whose images are searched for markers; empty = no marker measurements.
+    pub facing_sensors: Vec<SensorId>,
+    /// Area-to-range model (used when `range_method = "area_rat12"`).
+    pub range_model: RangeModel,
+}
+
+impl Default for MarkersConfig {
+    fn default() -> Self {
+        MarkersConfig {
+            dictionary: ArucoDictionary::D6x6_250,
+            side_length_m: 0.082,
+            height_m: 0.934,
+            landmarks: None,
+            unknown_ids: UnknownIds::AddUnprimed,
+            range_method: RangeMethod::AreaRat12,
+            keyframe_threshold_px: 150.0,
+            facing_sensors: vec![SensorId::S1],
+            range_model: RangeModel::default(),
+        }
+    }
+}
+
+impl MarkersConfig {
+    pub(crate) fn check(&self, c: &mut Checks) {
+        c.range("markers.side_length_m", self.side_length_m, 0.005, 2.0);
+        c.range("markers.height_m", self.height_m, 0.0, 10.0);
+        c.range(
+            "markers.keyframe_threshold_px",
+            self.keyframe_threshold_px,
+            1.0,
+            2000.0,
+        );
+        for (i, id) in self.facing_sensors.iter().enumerate() {
+            if self.facing_sensors[..i].contains(id) {
+                c.invalid(
+                    "markers.facing_sensors",
+                    format!(
+                        "{:?}",
+                        self.facing_sensors
+                            .iter()
+                            .map(|s| s.as_str())
+                            .collect::<Vec<_>>()
+                    ),
+                    format!("sensor {id} is listed twice"),
+                    &[],
+                );
+                break;
+            }
+        }
+        self.range_model.check(c);
+    }
+}
