@@ -1,1 +1,2 @@
 //! truthcart fusion: scans and frames in, a geo-tagged image database out.
+pub mod camera;

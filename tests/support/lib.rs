@@ -15,7 +15,11 @@ pub fn repo_root() -> PathBuf {
 /// A file under `../shared/data/` (the read-only sensor data beside the repository).
 pub fn shared_data(relative: &str) -> PathBuf {
     let path = repo_root().join("../shared/data").join(relative);
-    assert!(path.exists(), "shared data file {} is missing", path.display());
+    assert!(
+        path.exists(),
+        "shared data file {} is missing",
+        path.display()
+    );
     path
 }
 

@@ -1,6 +1,8 @@
 //! Command-line front end: argument parsing and dispatch to the library crates.
 
+pub mod camera;
 pub mod config;
+pub mod lidar;
 
 use std::process::ExitCode;
 
@@ -16,10 +18,20 @@ pub struct Cli {
 
 #[derive(Debug, Subcommand)]
 pub enum Command {
+    /// The Ladybug3 on the IEEE-1394 bus, and images out of its recordings.
+    Camera {
+        #[command(subcommand)]
+        cmd: camera::CameraCommand,
+    },
     /// Print or validate the cart configuration.
     Config {
         #[command(subcommand)]
         cmd: config::ConfigCommand,
+    },
+    /// Inspect, decode and synthesise Velodyne captures.
+    Lidar {
+        #[command(subcommand)]
+        cmd: lidar::LidarCommand,
     },
 }
 
@@ -36,6 +48,8 @@ pub fn init_logging() {
 
 pub fn run(cli: Cli) -> anyhow::Result<ExitCode> {
     match cli.command {
+        Command::Camera { cmd } => camera::run(cmd),
         Command::Config { cmd } => config::run(cmd),
+        Command::Lidar { cmd } => lidar::run(cmd),
     }
 }

@@ -1,0 +1,239 @@
+//! Rectification: removing a sensor's lens distortion (OpenCV's plumb-bob model, `k1 k2 p1
+//! p2 k3`) so that pixels follow the pinhole model marker bearings are computed with.
+//!
+//! The undistortion maps depend only on the intrinsics and the image size, so a
+//! [`Rectifier`] computes them once (`initUndistortRectifyMap`, fixed-point `CV_16SC2` maps for
+//! a fast `remap`) and every frame costs one remap. [`RectifierCache`] keeps one per sensor
+//! and mode.
+
+use std::collections::HashMap;
+
+use hal::ladybug::{Mode, SENSOR_HEIGHT, SENSOR_WIDTH};
+use opencv::core::{Mat, Scalar, Size, CV_16SC2, CV_64F};
+use opencv::prelude::*;
+use opencv::{calib3d, core, imgproc};
+
+use super::decode::{CvContext, DecodeError};
+
+/// A sensor's pinhole intrinsics and distortion, for the full 1616x1232 image.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct Intrinsics {
+    /// Image width the intrinsics are for, pixels.
+    pub width: u32,
+    /// Image height the intrinsics are for, pixels.
+    pub height: u32,
+    /// Focal length along x, pixels.
+    pub fx: f64,
+    /// Focal length along y, pixels.
+    pub fy: f64,
+    /// Principal point x, pixels.
+    pub cx: f64,
+    /// Principal point y, pixels.
+    pub cy: f64,
+    /// Distortion in OpenCV order `[k1, k2, p1, p2, k3]`.
+    pub distortion: [f64; 5],
+}
+
+impl Intrinsics {
+    /// Intrinsics without distortion.
+    pub fn pinhole(width: u32, height: u32, fx: f64, fy: f64, cx: f64, cy: f64) -> Intrinsics {
+        Intrinsics {
+            width,
+            height,
+            fx,
+            fy,
+            cx,
+            cy,
+            distortion: [0.0; 5],
+        }
+    }
+
+    /// The intrinsics of the image `mode` delivers: the half-height modes keep every other
+    /// row pair, which halves `fy` and `cy` (OpenCV pixel-centre convention: `cy' = (cy +
+    /// 0.5) / 2 - 0.5`). Full-height intrinsics are returned unchanged.
+    pub fn for_mode(&self, mode: Mode) -> Intrinsics {
+        if !mode.is_half_height() || self.height as usize != SENSOR_HEIGHT {
+            return *self;
+        }
+        Intrinsics {
+            height: self.height / 2,
+            fy: self.fy / 2.0,
+            cy: (self.cy + 0.5) / 2.0 - 0.5,
+            ..*self
+        }
+    }
+
+    /// The camera matrix K, row-major.
+    pub fn camera_matrix(&self) -> [[f64; 3]; 3] {
+        [
+            [self.fx, 0.0, self.cx],
+            [0.0, self.fy, self.cy],
+            [0.0, 0.0, 1.0],
+        ]
+    }
+
+    fn check(&self) -> Result<(), DecodeError> {
+        let finite = [self.fx, self.fy, self.cx, self.cy]
+            .iter()
+            .chain(&self.distortion)
+            .all(|v| v.is_finite());
+        if !finite || self.fx <= 0.0 || self.fy <= 0.0 || self.width == 0 || self.height == 0 {
+            return Err(DecodeError::Params(format!(
+                "intrinsics are not usable: {self:?}"
+            )));
+        }
+        Ok(())
+    }
+}
+
+fn mat3(m: &[[f64; 3]; 3]) -> Result<Mat, DecodeError> {
+    Mat::from_slice_2d(m).cv("Mat::from_slice_2d")
+}
+
+/// Undistorts images of one sensor with precomputed maps.
+pub struct Rectifier {
+    map1: Mat,
+    map2: Mat,
+    size: Size,
+    new_camera_matrix: [[f64; 3]; 3],
+}
+
+impl Rectifier {
+    /// Computes the maps for `intrinsics`. The rectified image keeps the original camera
+    /// matrix (`alpha = None`: same focal length and principal point, corners cropped), or
+    /// uses `getOptimalNewCameraMatrix` with `alpha` in 0..=1 (0: only valid pixels, 1: every
+    /// source pixel kept).
+    pub fn new(intrinsics: &Intrinsics, alpha: Option<f64>) -> Result<Rectifier, DecodeError> {
+        intrinsics.check()?;
+        let size = Size::new(intrinsics.width as i32, intrinsics.height as i32);
+        let k = mat3(&intrinsics.camera_matrix())?;
+        let d = Mat::from_slice(&intrinsics.distortion).cv("Mat::from_slice")?;
+        let new_k = match alpha {
+            None => k.try_clone().cv("Mat::clone")?,
+            Some(a) => calib3d::get_optimal_new_camera_matrix(
+                &k,
+                &d,
+                size,
+                a.clamp(0.0, 1.0),
+                size,
+                None,
+                false,
+            )
+            .cv("getOptimalNewCameraMatrix")?,
+        };
+        let mut new_camera_matrix = [[0.0; 3]; 3];
+        for (r, row) in new_camera_matrix.iter_mut().enumerate() {
+            for (c, v) in row.iter_mut().enumerate() {
+                *v = *new_k.at_2d::<f64>(r as i32, c as i32).cv("Mat::at_2d")?;
+            }
+        }
+        let (mut map1, mut map2) = (Mat::default(), Mat::default());
+        calib3d::init_undistort_rectify_map(
+            &k,
+            &d,
+            &core::no_array(),
+            &new_k,
+            size,
+            CV_16SC2,
+            &mut map1,
+            &mut map2,
+        )
+        .cv("initUndistortRectifyMap")?;
+        debug_assert_eq!(new_k.typ(), CV_64F);
+        Ok(Rectifier {
+            map1,
+            map2,
+            size,
+            new_camera_matrix,
+        })
+    }
+
+    /// The camera matrix of the rectified image (what bearings are computed with).
+    pub fn camera_matrix(&self) -> [[f64; 3]; 3] {
+        self.new_camera_matrix
+    }
+
+    /// The image size the maps are for.
+    pub fn size(&self) -> (u32, u32) {
+        (self.size.width as u32, self.size.height as u32)
+    }
+
+    /// Undistorts `src` (any channel count, the maps' size) into `dst` with bilinear
+    /// interpolation; pixels with no source are black.
+    pub fn rectify(&self, src: &Mat, dst: &mut Mat) -> Result<(), DecodeError> {
+        let got = src.size().cv("Mat::size")?;
+        if got != self.size {
+            return Err(DecodeError::Params(format!(
+                "image is {}x{}, the rectifier is for {}x{}",
+                got.width, got.height, self.size.width, self.size.height
+            )));
+        }
+        imgproc::remap(
+            src,
+            dst,
+            &self.map1,
+            &self.map2,
+            imgproc::INTER_LINEAR,
+            core::BORDER_CONSTANT,
+            Scalar::all(0.0),
+        )
+        .cv("remap")
+    }
+}
+
+/// One [`Rectifier`] per (sensor, mode), built on first use.
+#[derive(Default)]
+pub struct RectifierCache {
+    alpha: Option<f64>,
+    rectifiers: HashMap<(usize, Mode), Rectifier>,
+}
+
+impl RectifierCache {
+    /// An empty cache whose rectifiers use `alpha` (see [`Rectifier::new`]).
+    pub fn new(alpha: Option<f64>) -> RectifierCache {
+        RectifierCache {
+            alpha,
+            rectifiers: HashMap::new(),
+        }
+    }
+
+    /// The rectifier of `sensor` in `mode`, computing its maps from the full-resolution
+    /// `intrinsics` the first time.
+    pub fn get(
+        &mut self,
+        sensor: usize,
+        mode: Mode,
+        intrinsics: &Intrinsics,
+    ) -> Result<&Rectifier, DecodeError> {
+        use std::collections::hash_map::Entry;
+        match self.rectifiers.entry((sensor, mode)) {
+            Entry::Occupied(e) => Ok(e.into_mut()),
+            Entry::Vacant(v) => {
+                Ok(v.insert(Rectifier::new(&intrinsics.for_mode(mode), self.alpha)?))
+            }
+        }
+    }
+
+    /// Rectifiers built so far.
+    pub fn len(&self) -> usize {
+        self.rectifiers.len()
+    }
+
+    /// True if none has been built.
+    pub fn is_empty(&self) -> bool {
+        self.rectifiers.is_empty()
+    }
+}
+
+/// Default intrinsics for a sensor without calibration: focal length 800 px, principal point
+/// at the image centre, no distortion (the config crate's placeholder).
+pub fn placeholder_intrinsics() -> Intrinsics {
+    Intrinsics::pinhole(
+        SENSOR_WIDTH as u32,
+        SENSOR_HEIGHT as u32,
+        800.0,
+        800.0,
+        (SENSOR_WIDTH as f64 - 1.0) / 2.0,
+        (SENSOR_HEIGHT as f64 - 1.0) / 2.0,
+    )
+}
