@@ -19,7 +19,10 @@ fuzz_target!(|data: &[u8]| {
                 let mut copy = data.to_vec();
                 repr.emit(&mut Frame::new_unchecked(&mut copy[..]));
                 let again = Frame::new_checked(&copy[..]).map(|f| Repr::parse(&f));
-                assert!(matches!(again, Ok(Ok(r)) if r == repr), "emit/parse round trip");
+                assert!(
+                    matches!(again, Ok(Ok(r)) if r == repr),
+                    "emit/parse round trip"
+                );
             }
         }
         Err(e) => {

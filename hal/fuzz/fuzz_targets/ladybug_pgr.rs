@@ -8,7 +8,9 @@ use hal::ladybug::pgr::PgrReader;
 use libfuzzer_sys::fuzz_target;
 
 fuzz_target!(|data: &[u8]| {
-    let Ok(mut reader) = PgrReader::new(Cursor::new(data), "fuzz.pgr") else { return };
+    let Ok(mut reader) = PgrReader::new(Cursor::new(data), "fuzz.pgr") else {
+        return;
+    };
     let mut buf = Vec::new();
     for _ in 0..256 {
         match reader.read_frame(&mut buf) {

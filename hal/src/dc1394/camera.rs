@@ -86,7 +86,7 @@ struct ContextInner {
 // SAFETY: `raw` is only handed to libdc1394 while `lock` is held, so no two threads use the
 // context at once; libdc1394 keeps no state tied to the thread that created it.
 unsafe impl Send for ContextInner {}
-// SAFETY: as above: all access goes through `lock`.
+// SAFETY: camera valid; plain enum arguments. all access goes through `lock`.
 unsafe impl Sync for ContextInner {}
 
 impl ContextInner {
@@ -316,9 +316,9 @@ impl Camera {
             num: 0,
             modes: [0; ffi::DC1394_VIDEO_MODE_NUM],
         };
-        // SAFETY: camera valid; `modes` is a valid struct to fill.
-        check("dc1394_video_get_supported_modes", unsafe {
-            ffi::dc1394_video_get_supported_modes(self.ptr(), &mut modes)
+        check("dc1394_video_get_supported_modes", {
+            // SAFETY: camera valid; `modes` is a valid struct to fill.
+            unsafe { ffi::dc1394_video_get_supported_modes(self.ptr(), &mut modes) }
         })?;
         let n = (modes.num as usize).min(ffi::DC1394_VIDEO_MODE_NUM);
         Ok(modes.modes[..n].to_vec())
@@ -328,19 +328,27 @@ impl Camera {
     pub fn format7_info(&self, index: u8) -> Result<Format7ModeInfo, Error> {
         let mode = format7_mode(index);
         let (mut w, mut h, mut coding, mut unit, mut max) = (0u32, 0u32, 0u32, 0u32, 0u32);
-        // SAFETY (all four calls): camera valid; out-pointers are valid locals.
         check(
             &format!("dc1394_format7_get_max_image_size(FORMAT7_{index})"),
-            unsafe { ffi::dc1394_format7_get_max_image_size(self.ptr(), mode, &mut w, &mut h) },
+            {
+                // SAFETY: camera valid; out-pointers are valid locals.
+                unsafe { ffi::dc1394_format7_get_max_image_size(self.ptr(), mode, &mut w, &mut h) }
+            },
         )?;
         check(
             &format!("dc1394_format7_get_color_coding(FORMAT7_{index})"),
-            unsafe { ffi::dc1394_format7_get_color_coding(self.ptr(), mode, &mut coding) },
+            {
+                // SAFETY: camera valid; out-pointers are valid locals.
+                unsafe { ffi::dc1394_format7_get_color_coding(self.ptr(), mode, &mut coding) }
+            },
         )?;
         check(
             &format!("dc1394_format7_get_packet_parameters(FORMAT7_{index})"),
-            unsafe {
-                ffi::dc1394_format7_get_packet_parameters(self.ptr(), mode, &mut unit, &mut max)
+            {
+                // SAFETY: camera valid; out-pointers are valid locals.
+                unsafe {
+                    ffi::dc1394_format7_get_packet_parameters(self.ptr(), mode, &mut unit, &mut max)
+                }
             },
         )?;
         Ok(Format7ModeInfo {
@@ -356,20 +364,21 @@ impl Camera {
     /// Reads one control register (offset from the IIDC command base).
     pub fn read_register(&self, offset: u64) -> Result<u32, Error> {
         let mut value = 0u32;
-        // SAFETY: camera valid; one u32 to fill.
-        check(
-            &format!("dc1394_get_control_registers({offset:#x})"),
-            unsafe { ffi::dc1394_get_control_registers(self.ptr(), offset, &mut value, 1) },
-        )?;
+        check(&format!("dc1394_get_control_registers({offset:#x})"), {
+            // SAFETY: camera valid; one u32 to fill.
+            unsafe { ffi::dc1394_get_control_registers(self.ptr(), offset, &mut value, 1) }
+        })?;
         Ok(value)
     }
 
     /// Writes one control register.
     pub fn write_register(&mut self, offset: u64, value: u32) -> Result<(), Error> {
-        // SAFETY: camera valid; one u32 to read from.
         check(
             &format!("dc1394_set_control_registers({offset:#x}, {value:#010x})"),
-            unsafe { ffi::dc1394_set_control_registers(self.ptr(), offset, &value, 1) },
+            {
+                // SAFETY: camera valid; one u32 to read from.
+                unsafe { ffi::dc1394_set_control_registers(self.ptr(), offset, &value, 1) }
+            },
         )
     }
 
@@ -428,28 +437,34 @@ impl Camera {
         }
         let cam = self.ptr();
         if self.description().bmode_capable {
-            // SAFETY (both): camera valid; plain enum arguments.
-            check("dc1394_video_set_operation_mode(1394B)", unsafe {
-                ffi::dc1394_video_set_operation_mode(cam, ffi::DC1394_OPERATION_MODE_1394B)
+            check("dc1394_video_set_operation_mode(1394B)", {
+                // SAFETY: camera valid; plain enum arguments.
+                unsafe {
+                    ffi::dc1394_video_set_operation_mode(cam, ffi::DC1394_OPERATION_MODE_1394B)
+                }
             })?;
-            check("dc1394_video_set_iso_speed(S800)", unsafe {
-                ffi::dc1394_video_set_iso_speed(cam, ffi::DC1394_ISO_SPEED_800)
+            check("dc1394_video_set_iso_speed(S800)", {
+                // SAFETY: camera valid; plain enum arguments.
+                unsafe { ffi::dc1394_video_set_iso_speed(cam, ffi::DC1394_ISO_SPEED_800) }
             })?;
         } else {
             log::warn!(
                 "camera {guid:#018x} is not 1394b-capable: capturing at S400 in legacy mode"
             );
-            // SAFETY (both): as above.
-            check("dc1394_video_set_operation_mode(LEGACY)", unsafe {
-                ffi::dc1394_video_set_operation_mode(cam, ffi::DC1394_OPERATION_MODE_LEGACY)
+            check("dc1394_video_set_operation_mode(LEGACY)", {
+                // SAFETY: camera valid; plain enum arguments.
+                unsafe {
+                    ffi::dc1394_video_set_operation_mode(cam, ffi::DC1394_OPERATION_MODE_LEGACY)
+                }
             })?;
-            check("dc1394_video_set_iso_speed(S400)", unsafe {
-                ffi::dc1394_video_set_iso_speed(cam, ffi::DC1394_ISO_SPEED_400)
+            check("dc1394_video_set_iso_speed(S400)", {
+                // SAFETY: camera valid; plain enum arguments.
+                unsafe { ffi::dc1394_video_set_iso_speed(cam, ffi::DC1394_ISO_SPEED_400) }
             })?;
         }
-        // SAFETY: camera valid; a mode it lists.
-        check(&format!("dc1394_video_set_mode(FORMAT7_{index})"), unsafe {
-            ffi::dc1394_video_set_mode(cam, vmode)
+        check(&format!("dc1394_video_set_mode(FORMAT7_{index})"), {
+            // SAFETY: camera valid; a mode it lists.
+            unsafe { ffi::dc1394_video_set_mode(cam, vmode) }
         })?;
 
         let info = self.format7_info(index)?;
@@ -458,23 +473,32 @@ impl Camera {
             _ => info.max_height,
         };
         let width = info.max_width;
-        // SAFETY (both): camera valid; values within the mode's maximum.
         check(
             &format!("dc1394_format7_set_image_position(FORMAT7_{index}, 0, 0)"),
-            unsafe { ffi::dc1394_format7_set_image_position(cam, vmode, 0, 0) },
+            {
+                // SAFETY: camera valid; values within the mode's maximum.
+                unsafe { ffi::dc1394_format7_set_image_position(cam, vmode, 0, 0) }
+            },
         )?;
         check(
             &format!("dc1394_format7_set_image_size(FORMAT7_{index}, {width}x{height})"),
-            unsafe { ffi::dc1394_format7_set_image_size(cam, vmode, width, height) },
+            {
+                // SAFETY: camera valid; values within the mode's maximum.
+                unsafe { ffi::dc1394_format7_set_image_size(cam, vmode, width, height) }
+            },
         )?;
         let packet_size = match settings.packet_size {
             Some(p) => p,
             None => {
                 let mut p = 0u32;
-                // SAFETY: camera valid; out-pointer valid.
                 check(
                     &format!("dc1394_format7_get_recommended_packet_size(FORMAT7_{index})"),
-                    unsafe { ffi::dc1394_format7_get_recommended_packet_size(cam, vmode, &mut p) },
+                    {
+                        // SAFETY: camera valid; out-pointer valid.
+                        unsafe {
+                            ffi::dc1394_format7_get_recommended_packet_size(cam, vmode, &mut p)
+                        }
+                    },
                 )?;
                 if p == 0 {
                     // Some firmware reports no recommendation: the largest packet is what
@@ -485,16 +509,20 @@ impl Camera {
                 }
             }
         };
-        // SAFETY: camera valid.
         check(
             &format!("dc1394_format7_set_packet_size(FORMAT7_{index}, {packet_size})"),
-            unsafe { ffi::dc1394_format7_set_packet_size(cam, vmode, packet_size) },
+            {
+                // SAFETY: camera valid.
+                unsafe { ffi::dc1394_format7_set_packet_size(cam, vmode, packet_size) }
+            },
         )?;
         let mut total_bytes = 0u64;
-        // SAFETY: camera valid; out-pointer valid.
         check(
             &format!("dc1394_format7_get_total_bytes(FORMAT7_{index})"),
-            unsafe { ffi::dc1394_format7_get_total_bytes(cam, vmode, &mut total_bytes) },
+            {
+                // SAFETY: camera valid; out-pointer valid.
+                unsafe { ffi::dc1394_format7_get_total_bytes(cam, vmode, &mut total_bytes) }
+            },
         )?;
 
         if mode.is_jpeg() {
@@ -547,25 +575,29 @@ impl Camera {
     fn set_frame_rate(&mut self, hz: f32) -> Result<(), Error> {
         let cam = self.ptr();
         let feature = ffi::DC1394_FEATURE_FRAME_RATE;
-        // SAFETY (all four): camera valid; plain arguments.
-        check("dc1394_feature_set_power(FRAME_RATE, ON)", unsafe {
-            ffi::dc1394_feature_set_power(cam, feature, ffi::DC1394_ON)
+        check("dc1394_feature_set_power(FRAME_RATE, ON)", {
+            // SAFETY: camera valid; plain arguments.
+            unsafe { ffi::dc1394_feature_set_power(cam, feature, ffi::DC1394_ON) }
         })
         .or_else(|e| match e.code() {
             // Cameras whose frame rate cannot be switched off say so; that is fine.
             Some(ErrorCode::FunctionNotSupported) => Ok(()),
             _ => Err(e),
         })?;
-        check("dc1394_feature_set_mode(FRAME_RATE, MANUAL)", unsafe {
-            ffi::dc1394_feature_set_mode(cam, feature, ffi::DC1394_FEATURE_MODE_MANUAL)
+        check("dc1394_feature_set_mode(FRAME_RATE, MANUAL)", {
+            // SAFETY: camera valid; plain arguments.
+            unsafe { ffi::dc1394_feature_set_mode(cam, feature, ffi::DC1394_FEATURE_MODE_MANUAL) }
+        })?;
+        check("dc1394_feature_set_absolute_control(FRAME_RATE, ON)", {
+            // SAFETY: camera valid; plain arguments.
+            unsafe { ffi::dc1394_feature_set_absolute_control(cam, feature, ffi::DC1394_ON) }
         })?;
         check(
-            "dc1394_feature_set_absolute_control(FRAME_RATE, ON)",
-            unsafe { ffi::dc1394_feature_set_absolute_control(cam, feature, ffi::DC1394_ON) },
-        )?;
-        check(
             &format!("dc1394_feature_set_absolute_value(FRAME_RATE, {hz})"),
-            unsafe { ffi::dc1394_feature_set_absolute_value(cam, feature, hz) },
+            {
+                // SAFETY: camera valid; plain arguments.
+                unsafe { ffi::dc1394_feature_set_absolute_value(cam, feature, hz) }
+            },
         )
     }
 }
@@ -601,15 +633,17 @@ impl Capture {
     /// freed with the error).
     pub fn start(mut camera: Camera, settings: &CaptureSettings) -> Result<Capture, Error> {
         let setup = camera.configure(settings)?;
-        // SAFETY: camera valid and configured; capture is not running.
         check(
             &format!("dc1394_capture_setup({} DMA buffers)", settings.dma_buffers),
-            unsafe {
-                ffi::dc1394_capture_setup(
-                    camera.ptr(),
-                    settings.dma_buffers,
-                    ffi::DC1394_CAPTURE_FLAGS_DEFAULT,
-                )
+            {
+                // SAFETY: camera valid and configured; capture is not running.
+                unsafe {
+                    ffi::dc1394_capture_setup(
+                        camera.ptr(),
+                        settings.dma_buffers,
+                        ffi::DC1394_CAPTURE_FLAGS_DEFAULT,
+                    )
+                }
             },
         )?;
         // From here on, dropping `capture` runs dc1394_capture_stop.
@@ -628,9 +662,9 @@ impl Capture {
                 "dc1394_capture_get_fileno returned no descriptor",
             )));
         }
-        // SAFETY: camera valid and capturing.
-        check("dc1394_video_set_transmission(ON)", unsafe {
-            ffi::dc1394_video_set_transmission(capture.camera.ptr(), ffi::DC1394_ON)
+        check("dc1394_video_set_transmission(ON)", {
+            // SAFETY: camera valid and capturing.
+            unsafe { ffi::dc1394_video_set_transmission(capture.camera.ptr(), ffi::DC1394_ON) }
         })?;
         capture.transmitting = true;
         Ok(capture)
@@ -654,12 +688,15 @@ impl Capture {
             let mut frame: *mut ffi::dc1394video_frame_t = ptr::null_mut();
             // SAFETY: camera valid and capturing; POLICY_POLL returns at once; `frame` is an
             // out-pointer set to a ring buffer (or left NULL when none is ready).
-            check("dc1394_capture_dequeue(POLL)", unsafe {
-                ffi::dc1394_capture_dequeue(
-                    self.camera.ptr(),
-                    ffi::DC1394_CAPTURE_POLICY_POLL,
-                    &mut frame,
-                )
+            check("dc1394_capture_dequeue(POLL)", {
+                // SAFETY: camera valid and capturing.
+                unsafe {
+                    ffi::dc1394_capture_dequeue(
+                        self.camera.ptr(),
+                        ffi::DC1394_CAPTURE_POLICY_POLL,
+                        &mut frame,
+                    )
+                }
             })?;
             if let Some(frame) = NonNull::new(frame) {
                 return Ok(Some(DmaFrame {
@@ -678,9 +715,9 @@ impl Capture {
     /// (cycle time, CLOCK_REALTIME microseconds).
     pub fn read_cycle_timer(&self) -> Result<(CycleTime, u64), Error> {
         let (mut cycle, mut local_us) = (0u32, 0u64);
-        // SAFETY: camera valid; out-pointers valid.
-        check("dc1394_read_cycle_timer", unsafe {
-            ffi::dc1394_read_cycle_timer(self.camera.ptr(), &mut cycle, &mut local_us)
+        check("dc1394_read_cycle_timer", {
+            // SAFETY: camera valid; out-pointers valid.
+            unsafe { ffi::dc1394_read_cycle_timer(self.camera.ptr(), &mut cycle, &mut local_us) }
         })?;
         Ok((CycleTime::from_raw(cycle), local_us))
     }
@@ -693,15 +730,15 @@ impl Capture {
         let mut first = Ok(());
         if self.transmitting {
             self.transmitting = false;
-            // SAFETY: camera valid; transmission was switched on by `start`.
-            first = check("dc1394_video_set_transmission(OFF)", unsafe {
-                ffi::dc1394_video_set_transmission(self.camera.ptr(), ffi::DC1394_OFF)
+            first = check("dc1394_video_set_transmission(OFF)", {
+                // SAFETY: camera valid; transmission was switched on by `start`.
+                unsafe { ffi::dc1394_video_set_transmission(self.camera.ptr(), ffi::DC1394_OFF) }
             });
         }
         // Stop capture even if switching transmission off failed, or the DMA buffers leak.
-        // SAFETY: capture was set up by `start` and is stopped once.
-        let second = check("dc1394_capture_stop", unsafe {
-            ffi::dc1394_capture_stop(self.camera.ptr())
+        let second = check("dc1394_capture_stop", {
+            // SAFETY: capture was set up by `start` and is stopped once.
+            unsafe { ffi::dc1394_capture_stop(self.camera.ptr()) }
         });
         first.and(second)
     }

@@ -14,7 +14,7 @@ pub enum JpegQuality {
     Manual(u8),
 }
 
-/// Capture settings for [`Dc1394Source`](super::Dc1394Source) and [`Camera::configure`]
+/// Capture settings for [`Dc1394Source`](super::Dc1394Source) and `Camera::configure`
 /// (see `camera.rs`). Limits are configuration (the config crate's `[camera]` table holds
 /// them); the defaults match its defaults.
 #[derive(Debug, Clone, PartialEq)]

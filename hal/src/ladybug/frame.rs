@@ -1124,39 +1124,4 @@ mod tests {
         let e = Repr::with_layout(0, ImageInfo::default(), &lens).unwrap_err();
         assert_eq!(e.kind(), ErrorKind::TooLarge);
     }
-
-    /// Timing note, run with `cargo test --release -p hal -- --ignored --nocapture timing`:
-    /// validation of a 12 MB frame, and validation + the copy into a caller's buffer that
-    /// the camera-source trait does.
-    #[test]
-    #[ignore]
-    fn timing_validate_12mb_frame() {
-        let planes: Vec<Vec<u8>> = (0..SLOTS).map(|_| fake_jpeg(808, 616, 500_000)).collect();
-        let refs: [&[u8]; SLOTS] = std::array::from_fn(|s| planes[s].as_slice());
-        let mut out = Vec::new();
-        emit_frame(0, &info(1), &refs, &mut out).unwrap();
-        assert!(out.len() > 12_000_000);
-        let n = 2000;
-        let t = std::time::Instant::now();
-        let mut total = 0usize;
-        for _ in 0..n {
-            let f = Frame::new_checked(std::hint::black_box(&out[..])).unwrap();
-            total += f.frame_len() + f.sequence_id() as usize;
-        }
-        let validate_us = t.elapsed().as_secs_f64() * 1e6 / n as f64;
-        let mut dst = vec![0u8; out.len()];
-        let n2 = 100;
-        let t = std::time::Instant::now();
-        for _ in 0..n2 {
-            let f = Frame::new_checked(std::hint::black_box(&out[..])).unwrap();
-            let len = f.frame_len();
-            dst[..len].copy_from_slice(&out[..len]);
-            std::hint::black_box(&mut dst);
-        }
-        let handoff_ms = t.elapsed().as_secs_f64() * 1e3 / n2 as f64;
-        println!(
-            "frame of {} bytes: validate {validate_us:.2} us/frame, validate + copy {handoff_ms:.3} ms/frame ({total})",
-            out.len()
-        );
-    }
 }

@@ -4,20 +4,20 @@
 //! No public specification of the format exists. This reader is built from three sources of
 //! different weight, and every field below says which one it rests on:
 //!
-//! - **[L]** LADYBUG3.md (the project's authoritative notes): a 16-byte ASCII signature
+//! - **(L)** LADYBUG3.md (the project's authoritative notes): a 16-byte ASCII signature
 //!   `PGRLADYBUGSTREAM`, then a little-endian header holding, in this order, the version,
 //!   frame rate, base and head serial, data format, resolution, Bayer format, config-data
 //!   size, number of images, key index entries every 50 frames, stream data offset, GPS
 //!   offset/size and an offset table; then the calibration blob; then the frames, each one raw
-//!   camera buffer (the [`frame`](super::frame) layout in the JPEG modes).
-//! - **[D]** An open-source re-declaration of the SDK's `LadybugStreamHeadInfo` structure and
+//!   camera buffer (the [`frame`] layout in the JPEG modes).
+//! - **(D)** An open-source re-declaration of the SDK's `LadybugStreamHeadInfo` structure and
 //!   its enums, and open-source readers of these files. From them come the exact offsets
 //!   below (25 reserved words after the serials, a padding-size word before the data
 //!   format), the enum values of the data format and Bayer format, a 512-entry offset table
 //!   filling 0x400..0xC00 and stored *backwards* (the first image's offset is the last
 //!   entry), and, from version 7 on, a frame-header-size word at 0x0B0 and a float frame rate
 //!   at 0x0F0.
-//! - **[A]** Assumptions of this reader, not backed by either: the calibration blob starts
+//! - **(A)** Assumptions of this reader, not backed by either: the calibration blob starts
 //!   right after the header at 0xC00; a JPEG frame ends where its last plane ends (its table's
 //!   `max(offset + size)`) and is followed by `padding_size` bytes; a raw frame is exactly six
 //!   mosaics. Because the padding rule is the weakest link, the reader does not trust it
@@ -26,27 +26,27 @@
 //!   viewers of these files do) and reports the bytes skipped.
 //!
 //! ```text
-//! 0x000  [16]  "PGRLADYBUGSTREAM"                                   [L]
-//! 0x010  u32   stream version                                       [L][D]
-//! 0x014  u32   frame rate (integer Hz)                              [L][D]
-//! 0x018  u32   base unit serial (= head serial on a Ladybug3)       [L][D]
-//! 0x01C  u32   head serial                                          [L][D]
-//! 0x020  [25]  reserved u32                                         [D]
-//! 0x084  u32   padding size after each image                        [D]
-//! 0x088  u32   data format (LadybugDataFormat)                      [L][D]
-//! 0x08C  u32   resolution (LadybugResolution; 8 = 1616x1232)        [L][D]
-//! 0x090  u32   Bayer format (LadybugStippledFormat)                 [L][D]
-//! 0x094  u32   configuration data size                              [L][D]
-//! 0x098  u32   number of images in this file                        [L][D]
-//! 0x09C  u32   number of key index entries used (<= 512)            [L][D]
-//! 0x0A0  u32   key index increment (50)                             [L][D]
-//! 0x0A4  u32   stream data offset (first image)                     [L][D]
-//! 0x0A8  u32   GPS summary data offset                              [L][D]
-//! 0x0AC  u32   GPS summary data size                                [L][D]
-//! 0x0B0  u32   frame header size (version >= 7; 0 = none)           [D]
-//! 0x0F0  f32   frame rate (version >= 7)                            [D]
-//! 0x400  [512] u32 offset table: entry 511 - j = offset of image j * increment   [L][D]
-//! 0xC00        configuration (calibration) data                     [L][A]
+//! 0x000  [16]  "PGRLADYBUGSTREAM"                                   (L)
+//! 0x010  u32   stream version                                       (L)(D)
+//! 0x014  u32   frame rate (integer Hz)                              (L)(D)
+//! 0x018  u32   base unit serial (= head serial on a Ladybug3)       (L)(D)
+//! 0x01C  u32   head serial                                          (L)(D)
+//! 0x020  [25]  reserved u32                                         (D)
+//! 0x084  u32   padding size after each image                        (D)
+//! 0x088  u32   data format (LadybugDataFormat)                      (L)(D)
+//! 0x08C  u32   resolution (LadybugResolution; 8 = 1616x1232)        (L)(D)
+//! 0x090  u32   Bayer format (LadybugStippledFormat)                 (L)(D)
+//! 0x094  u32   configuration data size                              (L)(D)
+//! 0x098  u32   number of images in this file                        (L)(D)
+//! 0x09C  u32   number of key index entries used (<= 512)            (L)(D)
+//! 0x0A0  u32   key index increment (50)                             (L)(D)
+//! 0x0A4  u32   stream data offset (first image)                     (L)(D)
+//! 0x0A8  u32   GPS summary data offset                              (L)(D)
+//! 0x0AC  u32   GPS summary data size                                (L)(D)
+//! 0x0B0  u32   frame header size (version >= 7; 0 = none)           (D)
+//! 0x0F0  f32   frame rate (version >= 7)                            (D)
+//! 0x400  [512] u32 offset table: entry 511 - j = offset of image j * increment   (L)(D)
+//! 0xC00        configuration (calibration) data                     (L)(A)
 //! ```
 //!
 //! [`PgrWriter`] writes exactly this layout; the tests round-trip through it.
@@ -93,10 +93,10 @@ mod field {
     pub const OFFSET_TABLE: usize = 0x400;
 }
 
-/// The stream version from which the frame-header-size and float frame-rate fields exist [D].
+/// The stream version from which the frame-header-size and float frame-rate fields exist (D).
 pub const VERSION_WITH_FRAME_HEADER: u32 = 7;
 
-/// `LadybugDataFormat` [D]: how images are stored in the stream.
+/// `LadybugDataFormat` (D): how images are stored in the stream.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Hash)]
 pub enum DataFormat {
     /// 0: pixel-interleaved six images (Ladybug1 only).
@@ -168,7 +168,7 @@ impl DataFormat {
     }
 }
 
-/// `LadybugStippledFormat` [D]: the Bayer layout the SDK recorded.
+/// `LadybugStippledFormat` (D): the Bayer layout the SDK recorded.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Hash)]
 pub enum StippledFormat {
     /// 0.
@@ -211,7 +211,7 @@ impl StippledFormat {
     }
 }
 
-/// `LadybugResolution` value of the Ladybug3's 1616x1232 sensors [D].
+/// `LadybugResolution` value of the Ladybug3's 1616x1232 sensors (D).
 pub const RESOLUTION_1616X1232: u32 = 8;
 
 /// The parsed header of a .pgr file.
@@ -225,7 +225,7 @@ pub struct PgrHeader {
     pub serial_base: u32,
     /// Head serial number.
     pub serial_head: u32,
-    /// Bytes of padding after each image [D][A].
+    /// Bytes of padding after each image (D)(A).
     pub padding_size: u32,
     /// How images are stored.
     pub data_format: DataFormat,
