@@ -139,6 +139,18 @@ struct LaserTable {
     ring: u8,
 }
 
+/// Whether the running CPU has AVX2 (always false off x86-64).
+fn cpu_has_avx2() -> bool {
+    #[cfg(target_arch = "x86_64")]
+    {
+        std::arch::is_x86_feature_detected!("avx2")
+    }
+    #[cfg(not(target_arch = "x86_64"))]
+    {
+        false
+    }
+}
+
 /// The constants of one bank's 32 lasers, field by field, so that the per-block loops run
 /// over contiguous arrays and the compiler can vectorise them.
 #[derive(Debug, Clone)]
@@ -210,6 +222,11 @@ pub struct PointDecoder {
     t_offset_us: [[f32; RETURNS_PER_BLOCK]; BLOCKS_PER_PACKET],
     /// Seconds from block 0's first firing to block 11's, the rotation-rate baseline.
     rate_baseline_s: f32,
+    /// The CPU has AVX2: the block loops run in 256-bit lanes (about 20% faster here).
+    /// Runtime detection instead of a build flag, so one binary runs on any x86-64 cart
+    /// computer. No FMA: fused multiply-adds round differently, and the decoder must agree
+    /// with the vendor model (and velodyne-decoder) to the last bit of the azimuth rounding.
+    avx2: bool,
 }
 
 impl PointDecoder {
@@ -304,6 +321,7 @@ impl PointDecoder {
             dt_s,
             t_offset_us,
             rate_baseline_s: timing[BLOCKS_PER_PACKET - 1][0] - timing[0][0],
+            avx2: cpu_has_avx2(),
         })
     }
 
@@ -419,25 +437,55 @@ impl PointDecoder {
         t_shift_us: f32,
         out: &mut Vec<Point>,
     ) {
-        let bytes = packet.as_bytes();
-        let base = out.len();
-        // Room for every return, written in place and cut back to the kept ones.
-        out.resize(base + blocks.len() * RETURNS_PER_BLOCK, Point::default());
-        let mut filled = base;
+        #[cfg(target_arch = "x86_64")]
+        if self.avx2 {
+            // SAFETY: `avx2` is set only when the running CPU reports AVX2.
+            unsafe { self.decode_blocks_avx2(packet.as_bytes(), blocks, rate, t_shift_us, out) };
+            return;
+        }
+        self.decode_blocks_any(packet.as_bytes(), blocks, rate, t_shift_us, out);
+    }
+
+    /// [`PointDecoder::decode_blocks`] compiled for AVX2.
+    #[cfg(target_arch = "x86_64")]
+    #[target_feature(enable = "avx2")]
+    fn decode_blocks_avx2(
+        &self,
+        bytes: &[u8],
+        blocks: core::ops::Range<usize>,
+        rate: f32,
+        t_shift_us: f32,
+        out: &mut Vec<Point>,
+    ) {
+        self.decode_blocks_any(bytes, blocks, rate, t_shift_us, out);
+    }
+
+    /// The block loop; inlined into each instruction-set variant.
+    #[inline(always)]
+    fn decode_blocks_any(
+        &self,
+        bytes: &[u8],
+        blocks: core::ops::Range<usize>,
+        rate: f32,
+        t_shift_us: f32,
+        out: &mut Vec<Point>,
+    ) {
+        // Each block is decoded into a stack buffer and its kept points appended: cheaper
+        // than growing `out` with default points first (which writes every point twice into
+        // a scan-sized buffer that does not fit in cache).
+        let mut decoded = [Point::default(); RETURNS_PER_BLOCK];
+        out.reserve(blocks.len() * RETURNS_PER_BLOCK);
         for k in blocks {
             let start = super::packet::block_offset(k);
             let block = bytes
                 .get(start..start + BLOCK_LEN)
                 .and_then(|b| <&[u8; BLOCK_LEN]>::try_from(b).ok());
-            let dst = out
-                .get_mut(filled..filled + RETURNS_PER_BLOCK)
-                .and_then(|d| <&mut [Point; RETURNS_PER_BLOCK]>::try_from(d).ok());
-            // Both always exist: validate() has checked the length, and `out` was sized above.
-            if let (Some(block), Some(dst)) = (block, dst) {
-                filled += self.decode_block_bytes(block, k, rate, t_shift_us, dst);
+            // Always present: validate() has checked the length.
+            if let Some(block) = block {
+                let n = self.decode_block_bytes(block, k, rate, t_shift_us, &mut decoded);
+                out.extend_from_slice(&decoded[..n]);
             }
         }
-        out.truncate(filled);
     }
 
     /// The hot loop, in passes over the block's 32 returns: unpack, interpolate azimuths,
@@ -445,7 +493,7 @@ impl PointDecoder {
     /// compact the kept ones into `out`. Nothing branches on the data: whether a return is
     /// empty or out of range is unpredictable in real scenes, so every return is computed
     /// and the write position advances only for kept ones.
-    #[inline]
+    #[inline(always)]
     fn decode_block_bytes(
         &self,
         block: &[u8; BLOCK_LEN],
