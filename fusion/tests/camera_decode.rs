@@ -3,7 +3,7 @@
 //! emitter), then parsed, decoded and checked: colours come back, an ArUco marker on sensor
 //! s1 is found, damage gives typed errors, rectification undoes distortion.
 
-use fusion::camera::encode::{encode_frame, encode_sensor, mosaic_from_bgr, planes_from_mosaic};
+use fusion::camera::encode::{encode_frame, mosaic_from_bgr, planes_from_mosaic};
 use fusion::camera::{BayerPattern, DecodeParams, Decoder, Intrinsics, Rectifier, RectifierCache};
 use hal::ladybug::frame::{self, Frame, ImageInfo, Repr};
 use hal::ladybug::raw::{emit_raw, RawMode};
