@@ -8,5 +8,6 @@
 pub mod dc1394;
 pub mod ladybug;
 pub mod pcap;
+pub mod sim;
 pub mod source;
 pub mod velodyne;

@@ -3,6 +3,7 @@
 pub mod camera;
 pub mod config;
 pub mod lidar;
+pub mod sim;
 
 use std::process::ExitCode;
 
@@ -33,6 +34,11 @@ pub enum Command {
         #[command(subcommand)]
         cmd: lidar::LidarCommand,
     },
+    /// The simulator: a synthetic building, a cart run and its sensors' recordings.
+    Sim {
+        #[command(subcommand)]
+        cmd: sim::SimCommand,
+    },
 }
 
 /// Logs go to stderr through `env_logger` (RUST_LOG, default `info`); under systemd stderr is
@@ -51,5 +57,6 @@ pub fn run(cli: Cli) -> anyhow::Result<ExitCode> {
         Command::Camera { cmd } => camera::run(cmd),
         Command::Config { cmd } => config::run(cmd),
         Command::Lidar { cmd } => lidar::run(cmd),
+        Command::Sim { cmd } => sim::run(cmd),
     }
 }

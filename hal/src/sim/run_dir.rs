@@ -1,0 +1,435 @@
+//! The on-disk layout of a recorded run, and writing a simulated one.
+//!
+//! A run directory holds everything one drive produced; the acquisition recorder writes the
+//! same layout from the real sensors, so every tool reads a simulated run and a recorded one
+//! alike:
+//!
+//! ```text
+//! RUN_DIR/
+//!   run.toml            the cart configuration the run was recorded with (config crate TOML,
+//!                       `config::Config::to_toml`); it loads with `Config::from_toml_str`
+//!   lidar.pcap          Velodyne data packets as Ethernet/IPv4/UDP frames to port 2368,
+//!                       nanosecond pcap, record time = host receive time of each packet
+//!   camera/             the camera frame store with its index (written by the camera
+//!                       recorder or renderer; a LIDAR-only simulated run has none)
+//!   sim.toml            simulated runs only: the `[sim]` settings (seed, loops, trajectory,
+//!                       LIDAR model settings, host epoch) that reproduce the run byte for byte
+//!   truth/              simulated runs only: ground truth in the environment frame E
+//!     world.toml        the world file the run was simulated in (hal::sim::world_file)
+//!     platform.tum      platform pose, `t x y z qx qy qz qw`, t in host seconds, 100 Hz
+//!     landmarks.csv     `id,x,y,z,nx,ny,nz`: true marker centres and wall normals
+//!     survey.csv        `id,x,y,z`: the markers as surveyed with a tape (seeded error)
+//! ```
+//!
+//! Host time: every timestamp in a run (pcap records, `platform.tum`, camera frames) is on one
+//! host timeline, nanoseconds since the Unix epoch for a simulated run ([`HostTimeline`]).
+
+use std::fs::File;
+use std::io::{BufWriter, Write};
+use std::path::{Path, PathBuf};
+use std::time::Instant;
+
+use serde::{Deserialize, Serialize};
+use thiserror::Error;
+
+use super::lidar::{LidarSimConfig, LidarSimulator};
+use super::rng::mix64;
+use super::trajectory::{Trajectory, TrajectoryConfig, TrajectoryError};
+use super::truth::{self, PLATFORM_RATE_HZ, SURVEY_SIGMA_M};
+use super::world::{World, WorldError};
+use super::world_file::WorldFileError;
+use crate::pcap::{PcapWriteError, PcapWriter, PcapWriterOptions};
+use crate::velodyne::calibration::Calibration;
+use crate::velodyne::packet::PAYLOAD_LEN;
+use crate::velodyne::status::StatusError;
+
+/// 2026-01-01T00:00:00Z, nanoseconds since the Unix epoch: where simulated runs start.
+pub const DEFAULT_HOST_EPOCH_NS: u64 = 1_767_225_600_000_000_000;
+
+/// The host clock of a simulated run: run time 0 is `epoch_ns`.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
+pub struct HostTimeline {
+    /// Host time of run time 0, nanoseconds since the Unix epoch.
+    pub epoch_ns: u64,
+}
+
+impl Default for HostTimeline {
+    fn default() -> Self {
+        HostTimeline {
+            epoch_ns: DEFAULT_HOST_EPOCH_NS,
+        }
+    }
+}
+
+impl HostTimeline {
+    /// Host time of run time `t_s` (not before the epoch), nanoseconds.
+    pub fn host_ns(&self, t_s: f64) -> u64 {
+        self.epoch_ns + (t_s.max(0.0) * 1e9).round() as u64
+    }
+
+    /// Host time of run time `t_s`, seconds since the Unix epoch.
+    pub fn host_s(&self, t_s: f64) -> f64 {
+        (self.epoch_ns / 1_000_000_000) as f64
+            + ((self.epoch_ns % 1_000_000_000) as f64 * 1e-9 + t_s)
+    }
+
+    /// Run time of host time `t_ns`, seconds.
+    pub fn run_time_s(&self, t_ns: u64) -> f64 {
+        (t_ns as i128 - self.epoch_ns as i128) as f64 * 1e-9
+    }
+}
+
+/// The paths of a run directory (see the module documentation).
+#[derive(Debug, Clone, PartialEq, Eq)]
+pub struct RunDir {
+    root: PathBuf,
+}
+
+impl RunDir {
+    /// The run directory at `root`.
+    pub fn new(root: impl Into<PathBuf>) -> RunDir {
+        RunDir { root: root.into() }
+    }
+
+    /// The directory itself.
+    pub fn root(&self) -> &Path {
+        &self.root
+    }
+
+    /// `run.toml`, the config snapshot.
+    pub fn run_toml(&self) -> PathBuf {
+        self.root.join("run.toml")
+    }
+
+    /// `sim.toml`, the simulator settings.
+    pub fn sim_toml(&self) -> PathBuf {
+        self.root.join("sim.toml")
+    }
+
+    /// `lidar.pcap`.
+    pub fn lidar_pcap(&self) -> PathBuf {
+        self.root.join("lidar.pcap")
+    }
+
+    /// `camera/`, the frame store.
+    pub fn camera_dir(&self) -> PathBuf {
+        self.root.join("camera")
+    }
+
+    /// `truth/`.
+    pub fn truth_dir(&self) -> PathBuf {
+        self.root.join("truth")
+    }
+
+    /// `truth/world.toml`.
+    pub fn world_toml(&self) -> PathBuf {
+        self.truth_dir().join("world.toml")
+    }
+
+    /// `truth/platform.tum`.
+    pub fn platform_tum(&self) -> PathBuf {
+        self.truth_dir().join("platform.tum")
+    }
+
+    /// `truth/landmarks.csv`.
+    pub fn landmarks_csv(&self) -> PathBuf {
+        self.truth_dir().join("landmarks.csv")
+    }
+
+    /// `truth/survey.csv`.
+    pub fn survey_csv(&self) -> PathBuf {
+        self.truth_dir().join("survey.csv")
+    }
+}
+
+/// Everything that defines a simulated run besides the world, the calibration and the
+/// cart config: written to `sim.toml` as `[sim]`.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(default, deny_unknown_fields)]
+pub struct SimRunConfig {
+    /// The run seed (the trajectory, LIDAR and survey seeds are derived from it).
+    pub seed: u64,
+    /// Simulate only the first this many seconds of the run (`None` = all of it).
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub seconds: Option<f64>,
+    /// How the cart drives.
+    pub trajectory: TrajectoryConfig,
+    /// How the LIDAR behaves.
+    pub lidar: LidarSimConfig,
+    /// Tape error of the survey, metres per axis.
+    pub survey_sigma_m: f64,
+    /// Rate of `truth/platform.tum`, Hz.
+    pub platform_rate_hz: f64,
+    /// The host clock.
+    pub host: HostTimeline,
+}
+
+impl Default for SimRunConfig {
+    fn default() -> Self {
+        SimRunConfig::with_seed(1)
+    }
+}
+
+impl SimRunConfig {
+    /// The default run with every seed derived from `seed` (derived seeds keep below 2^63:
+    /// TOML integers are signed 64-bit).
+    pub fn with_seed(seed: u64) -> SimRunConfig {
+        SimRunConfig {
+            seed,
+            seconds: None,
+            trajectory: TrajectoryConfig {
+                seed: mix64(seed ^ 0x7EA7) >> 1,
+                ..TrajectoryConfig::default()
+            },
+            lidar: LidarSimConfig {
+                seed: mix64(seed ^ 0x11DA) >> 1,
+                ..LidarSimConfig::default()
+            },
+            survey_sigma_m: SURVEY_SIGMA_M,
+            platform_rate_hz: PLATFORM_RATE_HZ,
+            host: HostTimeline::default(),
+        }
+    }
+
+    /// Seed of the survey's tape errors.
+    pub fn survey_seed(&self) -> u64 {
+        mix64(self.seed ^ 0x5A7E)
+    }
+}
+
+/// What a simulated run produced.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct RunSummary {
+    /// LIDAR packets written.
+    pub lidar_packets: u64,
+    /// Run time simulated, seconds.
+    pub simulated_s: f64,
+    /// Wall-clock time the LIDAR simulation and pcap writing took, seconds.
+    pub lidar_wall_s: f64,
+}
+
+impl RunSummary {
+    /// Simulated seconds per wall-clock second of the LIDAR simulation.
+    pub fn real_time_factor(&self) -> f64 {
+        if self.lidar_wall_s > 0.0 {
+            self.simulated_s / self.lidar_wall_s
+        } else {
+            f64::INFINITY
+        }
+    }
+}
+
+/// Why a simulated run could not be written.
+#[derive(Debug, Error)]
+pub enum SimError {
+    /// A file or directory of the run could not be written.
+    #[error("cannot write {}: {source}", path.display())]
+    Io {
+        /// The path.
+        path: PathBuf,
+        /// The OS error.
+        source: std::io::Error,
+    },
+    /// The world is invalid.
+    #[error("world \"{name}\": {source}")]
+    World {
+        /// The world's name.
+        name: String,
+        /// What is wrong.
+        source: WorldError,
+    },
+    /// The world could not be written.
+    #[error(transparent)]
+    WorldFile(#[from] WorldFileError),
+    /// The trajectory settings are invalid.
+    #[error(transparent)]
+    Trajectory(#[from] TrajectoryError),
+    /// The calibration cannot be streamed (not a 64-laser calibration).
+    #[error("calibration: {0}")]
+    Calibration(#[from] StatusError),
+    /// The pcap could not be written.
+    #[error(transparent)]
+    Pcap(#[from] PcapWriteError),
+    /// A `sim.toml` that does not parse.
+    #[error("{origin}: {message}")]
+    Parse {
+        /// The file as named by the user.
+        origin: String,
+        /// The parser's message (key and line).
+        message: String,
+    },
+    /// The settings could not be serialised.
+    #[error("cannot write sim.toml: {message}")]
+    Serialize {
+        /// The serialiser's message.
+        message: String,
+    },
+}
+
+fn write_file(
+    path: &Path,
+    f: impl FnOnce(&mut BufWriter<File>) -> std::io::Result<()>,
+) -> Result<(), SimError> {
+    let io = |source| SimError::Io {
+        path: path.to_owned(),
+        source,
+    };
+    let file = File::create(path).map_err(io)?;
+    let mut out = BufWriter::new(file);
+    f(&mut out).map_err(io)?;
+    out.flush().map_err(io)
+}
+
+/// `sim.toml`'s shape.
+#[derive(Serialize)]
+struct SimToml<'a> {
+    sim: &'a SimRunConfig,
+}
+
+#[derive(Deserialize)]
+#[serde(deny_unknown_fields)]
+struct SimTomlOwned {
+    sim: SimRunConfig,
+}
+
+impl SimRunConfig {
+    /// Parses a run's `sim.toml` (`origin` names it in errors), to reproduce the run.
+    pub fn from_sim_toml(text: &str, origin: &str) -> Result<SimRunConfig, SimError> {
+        toml::from_str::<SimTomlOwned>(text)
+            .map(|t| t.sim)
+            .map_err(|e| SimError::Parse {
+                origin: origin.to_owned(),
+                message: e.to_string().trim_end().to_owned(),
+            })
+    }
+}
+
+/// Simulates a LIDAR-only run of `world` and writes it as a run directory at `dir` (created if
+/// needed): `run.toml` (`config_snapshot_toml` as given), `sim.toml`, `lidar.pcap` and `truth/`.
+/// The pcap is streamed to disk, so memory stays flat however long the run.
+pub fn write_lidar_run(
+    dir: &Path,
+    world: &World,
+    calibration: &Calibration,
+    config: &SimRunConfig,
+    config_snapshot_toml: &str,
+) -> Result<RunSummary, SimError> {
+    world.validate().map_err(|source| SimError::World {
+        name: world.name.clone(),
+        source,
+    })?;
+    let run = RunDir::new(dir);
+    for d in [run.root().to_owned(), run.truth_dir()] {
+        std::fs::create_dir_all(&d).map_err(|source| SimError::Io { path: d, source })?;
+    }
+    let trajectory = Trajectory::new(&world.path, &config.trajectory)?;
+    let end_s = config.seconds.map_or(trajectory.duration_s(), |s| {
+        s.clamp(0.0, trajectory.duration_s())
+    });
+
+    write_file(&run.run_toml(), |out| {
+        out.write_all(config_snapshot_toml.as_bytes())
+    })?;
+    let sim_toml = toml::to_string(&SimToml { sim: config }).map_err(|e| SimError::Serialize {
+        message: e.to_string(),
+    })?;
+    write_file(&run.sim_toml(), |out| {
+        writeln!(
+            out,
+            "# truthcart simulator settings of this run (hal::sim::run_dir)"
+        )?;
+        out.write_all(sim_toml.as_bytes())
+    })?;
+    world.save(run.world_toml())?;
+    let z_m = world.floor_z_m + config.lidar.sensor_height_m;
+    write_file(&run.platform_tum(), |out| {
+        truth::write_platform_tum(
+            out,
+            &trajectory,
+            &config.host,
+            z_m,
+            (0.0, end_s),
+            config.platform_rate_hz,
+        )
+    })?;
+    write_file(&run.landmarks_csv(), |out| {
+        truth::write_landmarks_csv(out, world)
+    })?;
+    write_file(&run.survey_csv(), |out| {
+        truth::write_survey_csv(out, world, config.survey_sigma_m, config.survey_seed())
+    })?;
+
+    let started = Instant::now();
+    let mut sim = LidarSimulator::new(
+        world,
+        trajectory,
+        calibration,
+        config.lidar.clone(),
+        config.host,
+        0.0,
+        Some(end_s),
+    )?;
+    let mut pcap = PcapWriter::create(run.lidar_pcap(), PcapWriterOptions::default())?;
+    let mut buf = [0u8; PAYLOAD_LEN];
+    let mut packets = 0;
+    while let Some(t_host_ns) = sim.next_packet_bytes(&mut buf) {
+        pcap.write_payload(t_host_ns, &buf)?;
+        packets += 1;
+    }
+    pcap.sync()?;
+    Ok(RunSummary {
+        lidar_packets: packets,
+        simulated_s: end_s,
+        lidar_wall_s: started.elapsed().as_secs_f64(),
+    })
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::pcap::PcapFile;
+
+    #[test]
+    fn a_short_run_writes_the_layout_and_is_reproducible() {
+        let tmp = tempfile::tempdir().expect("tempdir");
+        let world = World::thesis_hallway();
+        let cal = Calibration::builtin_hdl64e_s2();
+        let config = SimRunConfig {
+            seconds: Some(0.3),
+            ..SimRunConfig::with_seed(9)
+        };
+        let a = tmp.path().join("a");
+        let summary = write_lidar_run(&a, &world, &cal, &config, "[lidar]\n").expect("run a");
+        assert_eq!(summary.lidar_packets, 1041);
+        let run = RunDir::new(&a);
+        for p in [
+            run.run_toml(),
+            run.sim_toml(),
+            run.lidar_pcap(),
+            run.world_toml(),
+            run.platform_tum(),
+            run.landmarks_csv(),
+            run.survey_csv(),
+        ] {
+            assert!(p.is_file(), "{} missing", p.display());
+        }
+        World::load(run.world_toml()).expect("world.toml loads back");
+        let sim_toml = std::fs::read_to_string(run.sim_toml()).expect("sim.toml");
+        assert!(
+            sim_toml.contains("[sim]") && sim_toml.contains("seed = 9"),
+            "{sim_toml}"
+        );
+
+        let b = tmp.path().join("b");
+        write_lidar_run(&b, &world, &cal, &config, "[lidar]\n").expect("run b");
+        for (x, y) in [
+            (run.lidar_pcap(), RunDir::new(&b).lidar_pcap()),
+            (run.platform_tum(), RunDir::new(&b).platform_tum()),
+            (run.survey_csv(), RunDir::new(&b).survey_csv()),
+        ] {
+            assert_eq!(std::fs::read(&x).expect("a"), std::fs::read(&y).expect("b"));
+        }
+        let pcap = PcapFile::open(run.lidar_pcap()).expect("pcap opens");
+        let _ = pcap;
+    }
+}

@@ -1,0 +1,137 @@
+//! `truthcart sim` as a user runs it: the real binary writes a world file and a run directory,
+//! and the LIDAR tools read the simulated capture like a real one.
+
+use std::process::Command;
+
+use hal::sim::{RunDir, SimRunConfig, World};
+use truthcart_tests::{run, run_ok, truthcart_bin};
+
+fn truthcart() -> Command {
+    Command::new(truthcart_bin())
+}
+
+#[test]
+fn sim_world_writes_the_default_world_and_bad_worlds_are_named() {
+    let dir = tempfile::tempdir().expect("tempdir");
+    let file = dir.path().join("world.toml");
+    run_ok(truthcart().args(["sim", "world", "--out"]).arg(&file));
+    let world = World::load(&file).expect("the written world loads");
+    assert_eq!(world, World::thesis_hallway());
+
+    // A marker moved 5 cm off its wall: the run refuses the world and names the marker.
+    let text = std::fs::read_to_string(&file).expect("read");
+    let bad = text.replacen("x_m = 3.0\ny_m = 0.2\n", "x_m = 3.0\ny_m = 0.25\n", 1);
+    assert_ne!(bad, text, "the first marker is at (3.0, 0.2)");
+    let bad_file = dir.path().join("bad.toml");
+    std::fs::write(&bad_file, bad).expect("write");
+    let out = run(truthcart()
+        .args(["sim", "run", "--seconds", "0.1", "--world"])
+        .arg(&bad_file)
+        .arg("--out")
+        .arg(dir.path().join("run")));
+    assert!(!out.status.success());
+    let stderr = String::from_utf8_lossy(&out.stderr);
+    assert!(
+        stderr.contains("bad.toml")
+            && stderr.contains("marker 1 ")
+            && stderr.contains("not on a wall"),
+        "{stderr}"
+    );
+}
+
+#[test]
+fn sim_run_writes_a_run_directory_the_lidar_tools_read() {
+    let dir = tempfile::tempdir().expect("tempdir");
+    let root = dir.path().join("run");
+    // 1.3 s holds the whole 4160-packet calibration cycle from its start.
+    run_ok(
+        truthcart()
+            .args(["sim", "run", "--seconds", "1.3", "--seed", "7", "--out"])
+            .arg(&root),
+    );
+    let run_dir = RunDir::new(&root);
+    let snapshot = std::fs::read_to_string(run_dir.run_toml()).expect("run.toml");
+    let cart = config::Config::from_toml_str(&snapshot, "run.toml").expect("run.toml is a config");
+    assert_eq!(cart.lidar.backend, config::LidarBackend::Simulator);
+    let sim = std::fs::read_to_string(run_dir.sim_toml()).expect("sim.toml");
+    let sim = SimRunConfig::from_sim_toml(&sim, "sim.toml").expect("sim.toml parses");
+    assert_eq!(
+        (sim.seed, sim.seconds, sim.trajectory.loops),
+        (7, Some(1.3), 3)
+    );
+    let tum = std::fs::read_to_string(run_dir.platform_tum()).expect("platform.tum");
+    assert_eq!(tum.lines().filter(|l| !l.starts_with('#')).count(), 131);
+    let survey = std::fs::read_to_string(run_dir.survey_csv()).expect("survey.csv");
+    assert_eq!(survey.lines().count(), 25);
+
+    let out = run_ok(
+        truthcart()
+            .args(["lidar", "info", "--json", "--pcap"])
+            .arg(run_dir.lidar_pcap()),
+    );
+    let info: serde_json::Value = serde_json::from_slice(&out.stdout).expect("JSON");
+    assert_eq!(info["model"], "HDL-64E S2", "{info}");
+    assert_eq!(info["streamed_calibration"], true, "{info}");
+    assert_eq!(info["data_packets"], 4513, "{info}");
+    assert_eq!(info["malformed_packets"], 0, "{info}");
+    assert_eq!(info["gaps"], 0, "{info}");
+}
+
+/// The peer, velodyne-decoder 3.1.0, reads the simulated capture with the calibration it
+/// recovers from the status bytes, and its points, put into E with the true pose, lie on the
+/// world's surfaces: an independent decoder recovers the simulated geometry.
+#[test]
+fn velodyne_decoder_recovers_the_simulated_geometry() {
+    use hal::sim::{RayCaster, Trajectory};
+    use truthcart_tests::{peer_python, script};
+
+    let dir = tempfile::tempdir().expect("tempdir");
+    let root = dir.path().join("run");
+    run_ok(
+        truthcart()
+            .args(["sim", "run", "--seconds", "1.3", "--out"])
+            .arg(&root),
+    );
+    let run_dir = RunDir::new(&root);
+    let points = dir.path().join("points.f64");
+    run_ok(
+        Command::new(peer_python())
+            .arg(script("peer/velodyne_decoder_points.py"))
+            .arg("--pcap")
+            .arg(run_dir.lidar_pcap())
+            .args(["--model", "HDL64E_S2", "--calibration", "stream", "--out"])
+            .arg(&points),
+    );
+    let sim = std::fs::read_to_string(run_dir.sim_toml()).expect("sim.toml");
+    let sim = SimRunConfig::from_sim_toml(&sim, "sim.toml").expect("sim.toml parses");
+    let world = World::load(run_dir.world_toml()).expect("world.toml");
+    let trajectory = Trajectory::new(&world.path, &sim.trajectory).expect("trajectory");
+    let caster = RayCaster::new(&world);
+    let bytes = std::fs::read(&points).expect("peer output");
+    let values: Vec<f64> = bytes
+        .chunks_exact(8)
+        .map(|b| f64::from_le_bytes(b.try_into().expect("8 bytes")))
+        .collect();
+    let mut dists = Vec::new();
+    for row in values.chunks_exact(8).step_by(7) {
+        let [packet, _ring, t_s, x, y, z, _intensity, _stamp] = row.try_into().expect("8 columns");
+        // Packet k of a run simulated from time 0 starts at k * 288 us; the peer's frame is
+        // the platform's (x forward, y left, z up).
+        let t = packet * 288e-6 + t_s;
+        let pose = trajectory.pose_at(t);
+        let (s, c) = pose.yaw_rad.sin_cos();
+        let e = [
+            pose.x_m + c * x - s * y,
+            pose.y_m + s * x + c * y,
+            world.floor_z_m + sim.lidar.sensor_height_m + z,
+        ];
+        dists.push(caster.distance_to_surface_m(e));
+    }
+    assert!(dists.len() > 50_000, "{} points", dists.len());
+    dists.sort_by(f64::total_cmp);
+    let median = dists[dists.len() / 2];
+    assert!(
+        median <= 0.02,
+        "median point-to-surface distance {median} m"
+    );
+}
