@@ -296,8 +296,9 @@ impl LidarSimulator {
         let sensor_us = self.config.sensor_clock_us(t0_s);
         self.repr.timestamp_us =
             (sensor_us.round().max(0.0) as u64 % u64::from(MICROS_PER_HOUR)) as u32;
-        (self.repr.status_type, self.repr.status_value) =
-            self.status.status_bytes(index, &unit_status(sensor_us));
+        (self.repr.status_type, self.repr.status_value) = self
+            .status
+            .status_bytes(index, &UnitStatus::simulated(sensor_us));
 
         // Encoder azimuths: whole ticks of a head turning at a constant rate.
         let centideg_per_s = self.config.rpm / 60.0 * f64::from(AZIMUTH_UNITS_PER_REV);
@@ -460,23 +461,6 @@ fn solve_two_point(
         m
     } else {
         m0
-    }
-}
-
-/// The unit's clock as the status cycle's header packets report it (the run begins in hour 23
-/// of 2011-01-01, like the test pattern's).
-fn unit_status(sensor_us: f64) -> UnitStatus {
-    let seconds = (sensor_us.max(0.0) / 1e6) as u64;
-    UnitStatus {
-        hour: ((23 + seconds / 3600) % 24) as u8,
-        minute: ((seconds / 60) % 60) as u8,
-        second: (seconds % 60) as u8,
-        day: 1,
-        month: 1,
-        year_since_2000: 11,
-        gps_status: 0,
-        temperature_c: 40,
-        firmware_version: 0x38,
     }
 }
 

@@ -437,6 +437,24 @@ pub struct UnitStatus {
 }
 
 impl UnitStatus {
+    /// What a simulated unit reports at `sensor_us` microseconds of its clock (the simulator
+    /// and the test pattern): the clock started at 2011-01-01 23:00 (so the hourly wrap rolls
+    /// into the next day's hour 0), no GPS, 40 C, firmware 0x38.
+    pub fn simulated(sensor_us: f64) -> UnitStatus {
+        let seconds = (sensor_us.max(0.0) / 1e6) as u64;
+        UnitStatus {
+            hour: ((23 + seconds / 3600) % 24) as u8,
+            minute: ((seconds / 60) % 60) as u8,
+            second: (seconds % 60) as u8,
+            day: 1,
+            month: 1,
+            year_since_2000: 11,
+            gps_status: 0,
+            temperature_c: 40,
+            firmware_version: 0x38,
+        }
+    }
+
     /// The value sent with header type `ty` (one of [`HEADER_TYPES`]).
     pub fn value_of(&self, ty: u8) -> Option<u8> {
         Some(match ty {

@@ -163,7 +163,7 @@ impl TestPattern {
             ..Repr::default()
         };
         (repr.status_type, repr.status_value) = match &self.status {
-            Some(encoder) => encoder.status_bytes(index, &unit_status(t_us)),
+            Some(encoder) => encoder.status_bytes(index, &UnitStatus::simulated(t_us)),
             None => HDL32E_STATUS,
         };
         let firings_per_packet = model.firings_per_packet() as u64;
@@ -229,23 +229,6 @@ impl TestPattern {
             f64::INFINITY
         };
         wall.min(plane)
-    }
-}
-
-/// The unit's clock as the status cycle's header packets report it.
-fn unit_status(t_us: f64) -> UnitStatus {
-    let seconds = (t_us / 1e6) as u64;
-    UnitStatus {
-        // The stream starts in hour 23 of 2011-01-01; the wrap rolls it into the next hour.
-        hour: ((23 + seconds / 3600) % 24) as u8,
-        minute: ((seconds / 60) % 60) as u8,
-        second: (seconds % 60) as u8,
-        day: 1,
-        month: 1,
-        year_since_2000: 11,
-        gps_status: 0,
-        temperature_c: 40,
-        firmware_version: 0x38,
     }
 }
 
