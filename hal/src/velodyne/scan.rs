@@ -270,6 +270,11 @@ impl ScanAssembler {
 
         let blocks_per_firing = model.blocks_per_firing();
         let mut counted = false;
+        // Blocks that belong to the current scan but are not decoded yet: consecutive firings
+        // of one scan are decoded in one call (a packet usually lies inside one scan), which
+        // halves the per-firing overhead. Flushed before anything that must see the scan's
+        // point count (a gap, closing the scan) and at the end of the packet.
+        let mut pending = 0..0;
         for firing in 0..model.firings_per_packet() {
             let k = firing * blocks_per_firing;
             let azimuth = packet.azimuth_centideg(k);
@@ -310,6 +315,7 @@ impl ScanAssembler {
                 .as_ref()
                 .is_some_and(|cur| t_fire - cur.t_first_us > self.config.max_scan_duration_us);
             if crossed || too_long {
+                self.flush_pending(packet, &mut pending, rate_centideg_per_s, t_packet_us);
                 // A gap at a boundary belongs to both sides: recorded past the end of the
                 // closing scan and before the first point of the next.
                 if let (Some(g), Some(cur)) = (gap, self.current.as_mut()) {
@@ -351,17 +357,25 @@ impl ScanAssembler {
                 }
             });
             if let Some(mut gap) = gap {
+                if !pending.is_empty() {
+                    let t_shift_us = (t_packet_us - cur.t_first_us) as f32;
+                    let blocks = std::mem::replace(&mut pending, 0..0);
+                    self.decoder.decode_blocks(
+                        packet,
+                        blocks,
+                        rate_centideg_per_s,
+                        t_shift_us,
+                        &mut cur.points,
+                    );
+                }
                 gap.point_index = cur.points.len();
                 cur.gaps.push(gap);
             }
-            let t_shift_us = (t_packet_us - cur.t_first_us) as f32;
-            self.decoder.decode_blocks(
-                packet,
-                k..k + blocks_per_firing,
-                rate_centideg_per_s,
-                t_shift_us,
-                &mut cur.points,
-            );
+            pending = if pending.is_empty() {
+                k..k + blocks_per_firing
+            } else {
+                pending.start..k + blocks_per_firing
+            };
             let last_block = k + blocks_per_firing - 1;
             cur.t_last_us = t_packet_us + model.firing_offset_us(last_block, 31);
             cur.t_last_firing_start_us = t_fire;
@@ -376,9 +390,31 @@ impl ScanAssembler {
                 t_us: t_fire,
             });
         }
+        self.flush_pending(packet, &mut pending, rate_centideg_per_s, t_packet_us);
         self.prev_packet_t_us = Some(t_packet_us);
         self.rate_centideg_per_us = Some(packet_rate);
         Ok(self.ready.pop_front())
+    }
+
+    /// Decodes the `pending` blocks of `packet` into the current scan and empties the range.
+    fn flush_pending<T: AsRef<[u8]>>(
+        &mut self,
+        packet: &Packet<T>,
+        pending: &mut core::ops::Range<usize>,
+        rate_centideg_per_s: f32,
+        t_packet_us: f64,
+    ) {
+        let blocks = std::mem::replace(pending, 0..0);
+        if let (false, Some(cur)) = (blocks.is_empty(), self.current.as_mut()) {
+            let t_shift_us = (t_packet_us - cur.t_first_us) as f32;
+            self.decoder.decode_blocks(
+                packet,
+                blocks,
+                rate_centideg_per_s,
+                t_shift_us,
+                &mut cur.points,
+            );
+        }
     }
 
     /// Flushes the stream's end: returns any scan still queued, then the last (partial)
