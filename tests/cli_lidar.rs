@@ -219,6 +219,20 @@ fn hdl32e_real_capture_info() {
     assert_eq!(info["data_packets"], 84);
     assert_eq!(info["malformed_packets"], 0);
     assert!(info["points"].as_u64().expect("points") > 15_000, "{info}");
+    // Its 16 position packets on port 8308: stamps inside the data packets' time span, and
+    // an empty NMEA field (no GPS was attached to this unit).
+    let position = &info["position"];
+    assert_eq!(position["packets"], 16, "{info}");
+    assert_eq!(position["malformed"], 0);
+    assert_eq!(position["nmea_sentences"], 0);
+    let first = position["timestamp_first_us"].as_f64().expect("stamp") * 1e-6;
+    let last = position["timestamp_last_us"].as_f64().expect("stamp") * 1e-6;
+    let data_first = info["sensor_time_first_s"].as_f64().expect("time");
+    let data_last = info["sensor_time_last_s"].as_f64().expect("time");
+    assert!(
+        data_first <= first && first < last && last <= data_last,
+        "{info}"
+    );
 }
 
 #[test]

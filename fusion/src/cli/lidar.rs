@@ -7,9 +7,12 @@ use std::process::ExitCode;
 
 use anyhow::{bail, Context};
 use clap::{Subcommand, ValueEnum};
-use hal::pcap::{PcapFile, PcapStats, PcapWriter, PcapWriterOptions, VELODYNE_DATA_PORT};
+use hal::pcap::{
+    PcapFile, PcapStats, PcapWriter, PcapWriterOptions, VELODYNE_DATA_PORT, VELODYNE_POSITION_PORT,
+};
 use hal::velodyne::calibration::CalibrationDifference;
 use hal::velodyne::packet::{MalformedCounts, Packet};
+use hal::velodyne::position::{FixStatus, PositionPacket};
 use hal::velodyne::scan::{Scan, ScanAssembler, ScanConfig};
 use hal::velodyne::status::StatusCycleAssembler;
 use hal::velodyne::test_pattern::{TestPattern, TestPatternConfig};
@@ -293,6 +296,51 @@ impl DecodeSummary {
     }
 }
 
+/// The position (GPS/PPS) packets of a capture, on UDP port 8308.
+#[derive(Debug, Default, Serialize)]
+struct PositionSummary {
+    /// Valid 512-byte position packets.
+    packets: u64,
+    /// Datagrams on the position port that are not position packets (wrong length).
+    malformed: u64,
+    /// Packets carrying a parseable $GPRMC sentence.
+    nmea_sentences: u64,
+    /// Sentences that are present but do not parse (bad checksum, bad field).
+    bad_nmea: u64,
+    /// Of the parsed sentences, those with a valid fix (status A).
+    valid_fixes: u64,
+    /// First and last packet timestamps, microseconds past the hour.
+    timestamp_first_us: Option<u32>,
+    timestamp_last_us: Option<u32>,
+}
+
+fn position_summary(file: &PcapFile) -> anyhow::Result<PositionSummary> {
+    let mut summary = PositionSummary::default();
+    for datagram in file.datagrams(Some(VELODYNE_POSITION_PORT))? {
+        let Ok(packet) = PositionPacket::new_checked(datagram.payload) else {
+            summary.malformed += 1;
+            continue;
+        };
+        summary.packets += 1;
+        summary
+            .timestamp_first_us
+            .get_or_insert(packet.timestamp_us());
+        summary.timestamp_last_us = Some(packet.timestamp_us());
+        match packet.gprmc() {
+            Ok(Some(gprmc)) => {
+                summary.nmea_sentences += 1;
+                summary.valid_fixes += u64::from(gprmc.status == FixStatus::Valid);
+            }
+            Ok(None) => {}
+            Err(e) => {
+                log::debug!("position packet {}: {e}", summary.packets);
+                summary.bad_nmea += 1;
+            }
+        }
+    }
+    Ok(summary)
+}
+
 /// `truthcart lidar info --json`: stable keys for scripts and tests.
 #[derive(Debug, Serialize)]
 struct InfoJson {
@@ -320,6 +368,7 @@ struct InfoJson {
     sensor_time_first_s: Option<f64>,
     sensor_time_last_s: Option<f64>,
     duration_s: Option<f64>,
+    position: PositionSummary,
 }
 
 fn info(args: &CaptureArgs, json: bool) -> anyhow::Result<ExitCode> {
@@ -362,6 +411,7 @@ fn info(args: &CaptureArgs, json: bool) -> anyhow::Result<ExitCode> {
             .t_first_us
             .zip(summary.t_last_us)
             .map(|(a, b)| (b - a) * 1e-6),
+        position: position_summary(&capture.file)?,
     };
     if json {
         println!("{}", serde_json::to_string_pretty(&report)?);
@@ -431,6 +481,21 @@ fn info(args: &CaptureArgs, json: bool) -> anyhow::Result<ExitCode> {
     {
         println!(
             "time span    {duration:.3} s (sensor clock {first:.6} .. {last:.6} s, unwrapped past the hour)"
+        );
+    }
+    let p = &r.position;
+    if p.packets + p.malformed > 0 {
+        println!(
+            "position     {} packets on port {VELODYNE_POSITION_PORT} ({} malformed), {} NMEA $GPRMC sentences ({} with a fix, {} unreadable){}",
+            p.packets,
+            p.malformed,
+            p.nmea_sentences,
+            p.valid_fixes,
+            p.bad_nmea,
+            match (p.timestamp_first_us, p.timestamp_last_us) {
+                (Some(a), Some(b)) => format!(", stamps {:.6} .. {:.6} s past the hour", f64::from(a) * 1e-6, f64::from(b) * 1e-6),
+                _ => String::new(),
+            }
         );
     }
     Ok(ExitCode::SUCCESS)
