@@ -47,6 +47,7 @@ use super::packet::{
     Bank, Block, Packet, PacketError, AZIMUTH_UNITS_PER_REV, BLOCKS_PER_PACKET, BLOCK_ID_LOWER,
     MICROS_PER_HOUR, RETURNS_PER_BLOCK, TIMESTAMP_OFFSET,
 };
+use core::mem::MaybeUninit;
 
 /// HDL-32E return-mode byte (offset 1204) for dual return.
 const HDL32E_RETURN_MODE_DUAL: u8 = 0x39;
@@ -470,20 +471,26 @@ impl PointDecoder {
         t_shift_us: f32,
         out: &mut Vec<Point>,
     ) {
-        // Each block is decoded into a stack buffer and its kept points appended: cheaper
-        // than growing `out` with default points first (which writes every point twice into
-        // a scan-sized buffer that does not fit in cache).
-        let mut decoded = [Point::default(); RETURNS_PER_BLOCK];
+        // Each block's kept points are compacted straight into `out`'s spare capacity: no
+        // default-filled points written first, no second copy from a scratch buffer.
         out.reserve(blocks.len() * RETURNS_PER_BLOCK);
         for k in blocks {
             let start = super::packet::block_offset(k);
             let block = bytes
                 .get(start..start + BLOCK_LEN)
                 .and_then(|b| <&[u8; BLOCK_LEN]>::try_from(b).ok());
-            // Always present: validate() has checked the length.
-            if let Some(block) = block {
-                let n = self.decode_block_bytes(block, k, rate, t_shift_us, &mut decoded);
-                out.extend_from_slice(&decoded[..n]);
+            let dst = out
+                .spare_capacity_mut()
+                .get_mut(..RETURNS_PER_BLOCK)
+                .and_then(|d| <&mut [MaybeUninit<Point>; RETURNS_PER_BLOCK]>::try_from(d).ok());
+            // Both always exist: validate() has checked the length, and the capacity was
+            // reserved above.
+            if let (Some(block), Some(dst)) = (block, dst) {
+                let n = self.decode_block_bytes(block, k, rate, t_shift_us, dst);
+                // SAFETY: `decode_block_bytes` wrote dst[0..n] (every slot below the final
+                // write position holds a kept point), and dst is the start of the spare
+                // capacity, so the first `n` elements past the length are initialised.
+                unsafe { out.set_len(out.len() + n) };
             }
         }
     }
@@ -500,7 +507,7 @@ impl PointDecoder {
         k: usize,
         rate: f32,
         t_shift_us: f32,
-        dst: &mut [Point; RETURNS_PER_BLOCK],
+        dst: &mut [MaybeUninit<Point>; RETURNS_PER_BLOCK],
     ) -> usize {
         const N: usize = RETURNS_PER_BLOCK;
         let bank = usize::from(u16::from_le_bytes([block[0], block[1]]) == BLOCK_ID_LOWER);
@@ -604,7 +611,7 @@ impl PointDecoder {
 
         let mut n = 0;
         for j in 0..N {
-            dst[n % N] = Point {
+            dst[n % N] = MaybeUninit::new(Point {
                 x: px[j],
                 y: py[j],
                 z: pz[j],
@@ -614,7 +621,7 @@ impl PointDecoder {
                 intensity: intensity[j],
                 laser: c.laser[j],
                 ring: c.ring[j],
-            };
+            });
             n += keep[j] as usize;
         }
         n
