@@ -59,6 +59,22 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
         std::hint::black_box(points);
         best_packets = best_packets.min(start.elapsed().as_secs_f64());
     }
+    // Packets into a scan-sized buffer (cleared every revolution's worth of packets): the
+    // decoder's cost when its output does not stay in cache, without the scan bookkeeping.
+    let mut scan_buffer = Vec::with_capacity(points_per_pass as usize / 50 + 1024);
+    let packets_per_rev = 348;
+    let mut best_buffered = f64::INFINITY;
+    for _ in 0..repeats {
+        let start = Instant::now();
+        for chunk in packets.chunks(packets_per_rev) {
+            scan_buffer.clear();
+            for packet in chunk {
+                decoder.decode_bytes(packet, &mut scan_buffer)?;
+            }
+            std::hint::black_box(scan_buffer.len());
+        }
+        best_buffered = best_buffered.min(start.elapsed().as_secs_f64());
+    }
     println!(
         "truthcart scans:   {} packets, {} points, best of {repeats}: {:.4} s = {:.1} M points/s",
         packets.len(),
@@ -70,6 +86,11 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
         "truthcart packets: best of {repeats}: {:.4} s = {:.1} M points/s",
         best_packets,
         points_per_pass as f64 / best_packets / 1e6
+    );
+    println!(
+        "truthcart packets into scan-sized buffers: best of {repeats}: {:.4} s = {:.1} M points/s",
+        best_buffered,
+        points_per_pass as f64 / best_buffered / 1e6
     );
     println!(
         "RESULT truthcart_points_per_s {:.0}",

@@ -159,6 +159,18 @@ struct Firing {
     t_us: f64,
 }
 
+/// Clockwise advance from azimuth `from` to azimuth `to` (both 0..36000), in 0..36000.
+/// Runs for every firing, so a conditional subtraction rather than an integer division.
+#[inline]
+fn azimuth_step(from: u16, to: u16) -> u32 {
+    let step = to as u32 + REV_CENTIDEG - from as u32;
+    if step >= REV_CENTIDEG {
+        step - REV_CENTIDEG
+    } else {
+        step
+    }
+}
+
 /// Cuts a packet stream into scans.
 #[derive(Debug, Clone)]
 pub struct ScanAssembler {
@@ -283,8 +295,7 @@ impl ScanAssembler {
             let mut gap = None;
             let mut crossed = false;
             if let Some(prev) = self.prev_firing {
-                let step =
-                    (azimuth as u32 + REV_CENTIDEG - prev.azimuth_centideg as u32) % REV_CENTIDEG;
+                let step = azimuth_step(prev.azimuth_centideg, azimuth);
                 let expected = rate * model.firing_period_us();
                 let azimuth_jump = if step <= HALF_REV_CENTIDEG {
                     advance = step;
@@ -305,9 +316,8 @@ impl ScanAssembler {
                         missing_packets: if time_jump_here { missing_packets } else { 0 },
                     });
                 }
-                let rel_prev = (prev.azimuth_centideg as u32 + REV_CENTIDEG
-                    - self.config.cut_azimuth_centideg as u32)
-                    % REV_CENTIDEG;
+                let rel_prev =
+                    azimuth_step(self.config.cut_azimuth_centideg, prev.azimuth_centideg);
                 crossed = step <= HALF_REV_CENTIDEG && rel_prev + step >= REV_CENTIDEG;
             }
             let too_long = self
@@ -332,9 +342,7 @@ impl ScanAssembler {
                 || (self.prev_firing.is_none() && {
                     // A stream (or a break) that starts within one firing's advance of the
                     // cut has lost nothing of this revolution.
-                    let rel = (azimuth as u32 + REV_CENTIDEG
-                        - self.config.cut_azimuth_centideg as u32)
-                        % REV_CENTIDEG;
+                    let rel = azimuth_step(self.config.cut_azimuth_centideg, azimuth);
                     (rel as f64) <= rate.max(packet_rate) * model.firing_period_us() + 1.0
                 });
             let (next_index, capacity, spare) =
