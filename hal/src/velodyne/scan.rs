@@ -349,7 +349,9 @@ impl ScanAssembler {
                 (self.next_index, self.last_scan_len, &mut self.spare);
             let cur = self.current.get_or_insert_with(|| {
                 let mut points = spare.take().unwrap_or_default();
-                points.reserve(capacity);
+                // Headroom: revolutions differ by a packet or so, and a buffer that is a
+                // little short would be reallocated (and page-faulted in) every scan.
+                points.reserve(capacity + capacity / 8);
                 Scan {
                     index: next_index,
                     points,
