@@ -135,3 +135,67 @@ fn velodyne_decoder_recovers_the_simulated_geometry() {
         "median point-to-surface distance {median} m"
     );
 }
+
+/// `sim stream` puts a simulated run on the wire: a loopback receiver gets every data packet
+/// of the run's pcap, byte for byte and in order, paced (at 2x) like the recording.
+#[test]
+fn sim_stream_sends_every_packet_of_the_run_in_order() {
+    use hal::pcap::{PcapFile, VELODYNE_DATA_PORT};
+    use std::net::UdpSocket;
+    use std::time::Duration;
+
+    let dir = tempfile::tempdir().expect("tempdir");
+    let run_dir = dir.path().join("run");
+    run_ok(
+        truthcart()
+            .args(["sim", "run", "--seconds", "0.4", "--out"])
+            .arg(&run_dir),
+    );
+    let pcap = PcapFile::open(RunDir::new(&run_dir).lidar_pcap()).expect("pcap");
+    let expected: Vec<Vec<u8>> = pcap
+        .datagrams(Some(VELODYNE_DATA_PORT))
+        .expect("datagrams")
+        .map(|d| d.payload.to_vec())
+        .collect();
+    assert!(expected.len() > 1000, "0.4 s is ~1389 packets");
+
+    let receiver = UdpSocket::bind("127.0.0.1:0").expect("bind");
+    receiver
+        .set_read_timeout(Some(Duration::from_secs(3)))
+        .expect("timeout");
+    let port = receiver.local_addr().expect("addr").port();
+    let count = expected.len();
+    let collector = std::thread::spawn(move || {
+        let mut got = Vec::with_capacity(count);
+        let mut buf = [0u8; 2048];
+        while got.len() < count {
+            match receiver.recv(&mut buf) {
+                Ok(n) => got.push(buf[..n].to_vec()),
+                Err(_) => break,
+            }
+        }
+        got
+    });
+    let started = std::time::Instant::now();
+    let out = run_ok(
+        truthcart()
+            .arg("sim")
+            .arg("stream")
+            .arg(&run_dir)
+            .args(["--speed", "2", "--to"])
+            .arg(format!("127.0.0.1:{port}")),
+    );
+    let elapsed = started.elapsed().as_secs_f64();
+    let got = collector.join().expect("collector");
+    assert_eq!(
+        got.len(),
+        expected.len(),
+        "{}",
+        String::from_utf8_lossy(&out.stdout)
+    );
+    for (i, (a, b)) in got.iter().zip(&expected).enumerate() {
+        assert_eq!(a, b, "packet {i} differs");
+    }
+    // 0.4 s of recording at 2x takes at least 0.2 s on the wire.
+    assert!(elapsed >= 0.19, "paced stream took only {elapsed} s");
+}

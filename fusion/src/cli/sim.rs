@@ -1,11 +1,13 @@
 //! `truthcart sim`: the simulated building, cart run and sensors (hal::sim).
 
+use std::net::SocketAddr;
 use std::path::PathBuf;
 use std::process::ExitCode;
 
 use anyhow::{bail, Context};
 use clap::Subcommand;
-use hal::sim::{write_lidar_run, SimRunConfig, World};
+use hal::pcap::{PcapLidarSource, VELODYNE_DATA_PORT};
+use hal::sim::{stream_lidar, write_lidar_run, RunDir, SimRunConfig, StreamConfig, World};
 use hal::velodyne::Calibration;
 
 /// `truthcart sim ...`
@@ -39,6 +41,24 @@ pub enum SimCommand {
         /// HDL-64E S2.1 unit).
         #[arg(long)]
         calibration: Option<PathBuf>,
+    },
+    /// Send a run's LIDAR packets as real UDP datagrams, at the pace they were recorded (or
+    /// N times it), to a live `truthcart acquire` or any receiver.
+    Stream {
+        /// A run directory (its lidar.pcap) or a pcap file.
+        input: PathBuf,
+        /// Destination address.
+        #[arg(long, default_value = "127.0.0.1:2368")]
+        to: SocketAddr,
+        /// Playback speed factor (1 = real time).
+        #[arg(long, default_value_t = 1.0, conflicts_with = "flood")]
+        speed: f64,
+        /// Send as fast as the socket takes the packets, without pacing.
+        #[arg(long)]
+        flood: bool,
+        /// Stop after this many packets.
+        #[arg(long)]
+        max_packets: Option<u64>,
     },
 }
 
@@ -93,6 +113,39 @@ pub fn run(cmd: SimCommand) -> anyhow::Result<ExitCode> {
                 summary.lidar_packets,
                 summary.lidar_wall_s,
                 summary.real_time_factor()
+            );
+            Ok(ExitCode::SUCCESS)
+        }
+        SimCommand::Stream {
+            input,
+            to,
+            speed,
+            flood,
+            max_packets,
+        } => {
+            let pcap = if input.is_dir() {
+                RunDir::new(&input).lidar_pcap()
+            } else {
+                input.clone()
+            };
+            let mut source = PcapLidarSource::open(&pcap, Some(VELODYNE_DATA_PORT))
+                .with_context(|| format!("opening {}", pcap.display()))?;
+            let stats = stream_lidar(
+                &mut source,
+                &StreamConfig {
+                    destination: to,
+                    speed: (!flood).then_some(speed),
+                    max_packets,
+                },
+            )?;
+            println!(
+                "sent {} packets ({} bytes) to {to}: {:.3} s of recording in {:.3} s, latest send {:.0} us after its time, {} refused (nothing listening)",
+                stats.packets,
+                stats.bytes,
+                stats.source_s,
+                stats.wall_s,
+                stats.max_lateness_s * 1e6,
+                stats.refused
             );
             Ok(ExitCode::SUCCESS)
         }

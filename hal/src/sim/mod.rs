@@ -11,6 +11,7 @@
 //! - [`lidar`]: the HDL-64E S2 simulator, a [`crate::source::LidarSource`].
 //! - [`truth`]: ground-truth files (`platform.tum`, `landmarks.csv`, `survey.csv`).
 //! - [`run_dir`]: the on-disk layout of a recorded run, and writing a simulated one.
+//! - [`stream`]: any LIDAR source sent as real UDP datagrams at the sensor's pace.
 //! - [`rng`]: the seeded random numbers that make a run reproducible byte for byte.
 //!
 //! Frames (DESIGN.md): environment E is x West, y South, z up with the floor at
@@ -28,6 +29,7 @@ pub mod lidar;
 pub mod raycast;
 pub mod rng;
 pub mod run_dir;
+pub mod stream;
 pub mod trajectory;
 pub mod truth;
 pub mod world;
@@ -36,6 +38,7 @@ pub mod world_file;
 pub use lidar::{LidarSimConfig, LidarSimulator};
 pub use raycast::{Hit, RayCaster, Surface};
 pub use run_dir::{write_lidar_run, HostTimeline, RunDir, RunSummary, SimError, SimRunConfig};
+pub use stream::{stream_lidar, StreamConfig, StreamError, StreamStats};
 pub use trajectory::{PlatformState, Pose2, Trajectory, TrajectoryConfig, TrajectoryError};
 pub use world::{Marker, Texture, TextureKind, Wall, World, WorldError};
 pub use world_file::WorldFileError;

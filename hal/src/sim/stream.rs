@@ -1,0 +1,287 @@
+//! The simulated sensor's network side: any [`LidarSource`] sent as real UDP datagrams, paced
+//! by the source's own packet times, as the sensor would put them on the wire.
+//!
+//! This is how tests feed the live acquisition runtime synthetic packets (`truthcart sim
+//! stream`), and what a replay of a recorded run sends. Pacing follows each packet's
+//! `t_host_ns` relative to the first, divided by the speed factor; a sender that falls behind
+//! (a descheduled thread) sends the late packets at once rather than drift, so the stream's
+//! average rate stays the sensor's.
+
+use std::net::{SocketAddr, UdpSocket};
+use std::time::{Duration, Instant};
+
+use socket2::{Domain, Protocol, Socket, Type};
+
+use crate::source::LidarSource;
+
+/// Sleeping is coarse (tens of microseconds late on a loaded machine); the last stretch
+/// before a packet is due is spun, so packets leave within a few microseconds of their time.
+const SPIN_BEFORE_DUE: Duration = Duration::from_micros(200);
+
+/// Largest datagram forwarded: Velodyne data and position packets are 1206 and 512 bytes.
+const MAX_DATAGRAM: usize = 2048;
+
+/// How to send.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct StreamConfig {
+    /// Where the datagrams go (the acquisition daemon's bind address).
+    pub destination: SocketAddr,
+    /// Playback speed: 1.0 = the source's own pacing, 4.0 = four times as fast; `None` sends
+    /// as fast as the socket takes them.
+    pub speed: Option<f64>,
+    /// Stop after this many packets (`None`: the whole source).
+    pub max_packets: Option<u64>,
+}
+
+/// What a stream sent.
+#[derive(Debug, Clone, Copy, PartialEq, Default)]
+pub struct StreamStats {
+    /// Datagrams sent.
+    pub packets: u64,
+    /// Payload bytes sent.
+    pub bytes: u64,
+    /// Datagrams the source reported longer than [`MAX_DATAGRAM`], sent truncated.
+    pub truncated: u64,
+    /// Wall-clock time from the first to the last send.
+    pub wall_s: f64,
+    /// Source time covered (last packet's time minus the first's).
+    pub source_s: f64,
+    /// The latest any packet left after its due time, seconds.
+    pub max_lateness_s: f64,
+    /// Sends the destination refused (ICMP port unreachable: nothing listening yet). A
+    /// sensor keeps sending whether anyone listens, and so does the stream.
+    pub refused: u64,
+}
+
+/// Why a stream stopped early.
+#[derive(Debug, thiserror::Error)]
+pub enum StreamError {
+    /// The socket could not be created or configured.
+    #[error("UDP socket for {destination}")]
+    Socket {
+        /// The destination.
+        destination: SocketAddr,
+        /// The OS error.
+        source: std::io::Error,
+    },
+    /// A send failed (no route, the destination refused with ICMP, ...).
+    #[error("sending packet {packet} to {destination}")]
+    Send {
+        /// Packets sent before this one.
+        packet: u64,
+        /// The destination.
+        destination: SocketAddr,
+        /// The OS error.
+        source: std::io::Error,
+    },
+    /// The source failed.
+    #[error("packet source after {packets} packets")]
+    Source {
+        /// Packets sent before the failure.
+        packets: u64,
+        /// The source's error.
+        source: Box<dyn std::error::Error + Send + Sync>,
+    },
+    /// The speed factor is not a positive finite number.
+    #[error("speed {0} is not a positive finite factor")]
+    BadSpeed(f64),
+}
+
+/// A UDP socket for sending to `destination`, with a send buffer large enough to absorb a
+/// burst of late packets (the kernel caps it at `net.core.wmem_max`).
+fn sender_socket(destination: SocketAddr) -> Result<UdpSocket, StreamError> {
+    let err = |source| StreamError::Socket {
+        destination,
+        source,
+    };
+    let socket = Socket::new(
+        Domain::for_address(destination),
+        Type::DGRAM,
+        Some(Protocol::UDP),
+    )
+    .map_err(err)?;
+    socket.set_send_buffer_size(4 << 20).map_err(err)?;
+    if destination.ip().is_multicast() || destination.ip().is_unspecified() {
+        return Err(err(std::io::Error::new(
+            std::io::ErrorKind::InvalidInput,
+            "destination must be a unicast or broadcast address",
+        )));
+    }
+    socket.set_broadcast(true).map_err(err)?;
+    socket.connect(&destination.into()).map_err(err)?;
+    Ok(socket.into())
+}
+
+/// Sends every packet of `source` to `config.destination`, paced by the packets' own times.
+pub fn stream_lidar<S: LidarSource>(
+    source: &mut S,
+    config: &StreamConfig,
+) -> Result<StreamStats, StreamError> {
+    if let Some(speed) = config.speed {
+        if !(speed.is_finite() && speed > 0.0) {
+            return Err(StreamError::BadSpeed(speed));
+        }
+    }
+    let socket = sender_socket(config.destination)?;
+    let mut buf = [0u8; MAX_DATAGRAM];
+    let mut stats = StreamStats::default();
+    let mut first: Option<(u64, Instant)> = None;
+    while config.max_packets.is_none_or(|max| stats.packets < max) {
+        let meta = match source.next_packet(&mut buf) {
+            Ok(Some(meta)) => meta,
+            Ok(None) => break,
+            Err(e) => {
+                return Err(StreamError::Source {
+                    packets: stats.packets,
+                    source: Box::new(e),
+                })
+            }
+        };
+        let (t0_ns, start) = *first.get_or_insert((meta.t_host_ns, Instant::now()));
+        if let Some(speed) = config.speed {
+            let offset_s = meta.t_host_ns.saturating_sub(t0_ns) as f64 * 1e-9 / speed;
+            let due = start + Duration::from_secs_f64(offset_s);
+            wait_until(due);
+            let late = Instant::now().saturating_duration_since(due).as_secs_f64();
+            stats.max_lateness_s = stats.max_lateness_s.max(late);
+        }
+        let len = meta.len.min(MAX_DATAGRAM);
+        stats.truncated += u64::from(meta.len > MAX_DATAGRAM);
+        // A refusal reports an earlier datagram's ICMP error and drops this send: count it
+        // and send once more, so a receiver that starts late still gets this packet.
+        let mut result = socket.send(&buf[..len]);
+        if matches!(&result, Err(e) if e.kind() == std::io::ErrorKind::ConnectionRefused) {
+            stats.refused += 1;
+            result = socket.send(&buf[..len]);
+        }
+        match result {
+            Ok(_) => {}
+            Err(e) if e.kind() == std::io::ErrorKind::ConnectionRefused => stats.refused += 1,
+            Err(source) => {
+                return Err(StreamError::Send {
+                    packet: stats.packets,
+                    destination: config.destination,
+                    source,
+                })
+            }
+        }
+        stats.packets += 1;
+        stats.bytes += len as u64;
+        stats.wall_s = start.elapsed().as_secs_f64();
+        stats.source_s = meta.t_host_ns.saturating_sub(t0_ns) as f64 * 1e-9;
+    }
+    Ok(stats)
+}
+
+/// Sleeps until shortly before `due`, then spins to it.
+fn wait_until(due: Instant) {
+    loop {
+        let now = Instant::now();
+        if now >= due {
+            return;
+        }
+        let left = due - now;
+        if left > SPIN_BEFORE_DUE {
+            std::thread::sleep(left - SPIN_BEFORE_DUE);
+        } else {
+            std::hint::spin_loop();
+        }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::velodyne::test_pattern::{TestPattern, TestPatternConfig};
+    use crate::velodyne::Calibration;
+
+    fn pattern(packets: u64) -> TestPattern {
+        TestPattern::new(
+            TestPatternConfig {
+                packets: Some(packets),
+                ..TestPatternConfig::default()
+            },
+            &Calibration::builtin_hdl64e_s2(),
+        )
+        .expect("pattern")
+    }
+
+    /// Every packet arrives, byte for byte and in order, on a loopback receiver.
+    #[test]
+    fn loopback_receiver_gets_every_packet_in_order() {
+        let receiver = UdpSocket::bind("127.0.0.1:0").expect("bind");
+        receiver
+            .set_read_timeout(Some(Duration::from_secs(2)))
+            .expect("timeout");
+        let destination = receiver.local_addr().expect("addr");
+        let sender = std::thread::spawn(move || {
+            stream_lidar(
+                &mut pattern(200),
+                &StreamConfig {
+                    destination,
+                    speed: Some(4.0),
+                    max_packets: None,
+                },
+            )
+        });
+        let mut expected = pattern(200);
+        let mut buf = [0u8; 2048];
+        for i in 0..200 {
+            let n = receiver.recv(&mut buf).expect("a datagram within 2 s");
+            let want = expected.next_bytes().expect("pattern packet");
+            assert_eq!(&buf[..n], &want[..], "packet {i}");
+        }
+        let stats = sender.join().expect("sender thread").expect("stream");
+        assert_eq!(stats.packets, 200);
+        assert_eq!(stats.bytes, 200 * 1206);
+        // 199 packet periods of 288 us at 4x: about 14 ms of pacing.
+        assert!((stats.source_s - 199.0 * 288e-6).abs() < 1e-6, "{stats:?}");
+        assert!(stats.wall_s >= stats.source_s / 4.0 * 0.99, "{stats:?}");
+    }
+
+    /// Nobody listening: the stream still runs to the end and counts the refusals.
+    #[test]
+    fn a_missing_receiver_is_counted_not_fatal() {
+        let port = {
+            let probe = UdpSocket::bind("127.0.0.1:0").expect("bind");
+            probe.local_addr().expect("addr")
+        };
+        let stats = stream_lidar(
+            &mut pattern(50),
+            &StreamConfig {
+                destination: port,
+                speed: None,
+                max_packets: None,
+            },
+        )
+        .expect("stream");
+        assert_eq!(stats.packets, 50);
+        assert!(stats.refused > 0, "{stats:?}");
+    }
+
+    #[test]
+    fn max_packets_and_bad_speed() {
+        let receiver = UdpSocket::bind("127.0.0.1:0").expect("bind");
+        let destination = receiver.local_addr().expect("addr");
+        let stats = stream_lidar(
+            &mut pattern(100),
+            &StreamConfig {
+                destination,
+                speed: None,
+                max_packets: Some(7),
+            },
+        )
+        .expect("stream");
+        assert_eq!(stats.packets, 7);
+        let err = stream_lidar(
+            &mut pattern(1),
+            &StreamConfig {
+                destination,
+                speed: Some(0.0),
+                max_packets: None,
+            },
+        )
+        .expect_err("zero speed");
+        assert!(matches!(err, StreamError::BadSpeed(_)));
+    }
+}
