@@ -186,6 +186,9 @@ pub struct ScanAssembler {
     next_index: u64,
     spare: Option<Vec<Point>>,
     last_scan_len: usize,
+    /// Take [`ScanAssembler::continue_scan`] for packets inside one scan (always, but for
+    /// the test that proves it changes nothing).
+    fast_path: bool,
 }
 
 impl ScanAssembler {
@@ -219,6 +222,7 @@ impl ScanAssembler {
             next_index: 0,
             spare: None,
             last_scan_len: 0,
+            fast_path: true,
         }
     }
 
@@ -278,6 +282,15 @@ impl ScanAssembler {
                 self.prev_firing = None;
                 time_jump = false;
             }
+        }
+
+        if self.fast_path
+            && !time_jump
+            && self.continue_scan(packet, t_packet_us, rate, rate_centideg_per_s)
+        {
+            self.prev_packet_t_us = Some(t_packet_us);
+            self.rate_centideg_per_us = Some(packet_rate);
+            return Ok(self.ready.pop_front());
         }
 
         let blocks_per_firing = model.blocks_per_firing();
@@ -404,6 +417,64 @@ impl ScanAssembler {
         self.prev_packet_t_us = Some(t_packet_us);
         self.rate_centideg_per_us = Some(packet_rate);
         Ok(self.ready.pop_front())
+    }
+
+    /// The common case in one step: a packet whose every firing continues the current scan
+    /// (no azimuth jump, no cut crossing, within the duration limit) is decoded whole and the
+    /// scan's bookkeeping updated once. Returns false, changing nothing, when any firing
+    /// needs the general path in `push_packet`. The caller has ruled out a time jump.
+    fn continue_scan<T: AsRef<[u8]>>(
+        &mut self,
+        packet: &Packet<T>,
+        t_packet_us: f64,
+        rate: f64,
+        rate_centideg_per_s: f32,
+    ) -> bool {
+        let model = self.decoder.model();
+        let (Some(prev), Some(cur)) = (self.prev_firing, self.current.as_mut()) else {
+            return false;
+        };
+        let blocks_per_firing = model.blocks_per_firing();
+        let firings = model.firings_per_packet();
+        let max_step = 1.5 * rate * model.firing_period_us() + AZIMUTH_JITTER_CENTIDEG as f64;
+        let mut rel = azimuth_step(self.config.cut_azimuth_centideg, prev.azimuth_centideg);
+        let mut previous = prev.azimuth_centideg;
+        let mut covered = 0;
+        for firing in 0..firings {
+            let azimuth = packet.azimuth_centideg(firing * blocks_per_firing);
+            let step = azimuth_step(previous, azimuth);
+            // The same tests as the general path: a jump, or a crossing of the cut.
+            if step > HALF_REV_CENTIDEG || step as f64 > max_step || rel + step >= REV_CENTIDEG {
+                return false;
+            }
+            rel += step;
+            covered += step;
+            previous = azimuth;
+        }
+        let k_last = (firings - 1) * blocks_per_firing;
+        let t_last_fire = t_packet_us + model.firing_offset_us(k_last, 0);
+        if t_last_fire - cur.t_first_us > self.config.max_scan_duration_us {
+            return false;
+        }
+        let t_shift_us = (t_packet_us - cur.t_first_us) as f32;
+        self.decoder.decode_blocks(
+            packet,
+            0..firings * blocks_per_firing,
+            rate_centideg_per_s,
+            t_shift_us,
+            &mut cur.points,
+        );
+        let last_block = k_last + blocks_per_firing - 1;
+        cur.t_last_us = t_packet_us + model.firing_offset_us(last_block, 31);
+        cur.t_last_firing_start_us = t_last_fire;
+        cur.azimuth_last_centideg = previous;
+        cur.azimuth_covered_centideg += covered;
+        cur.packets += 1;
+        self.prev_firing = Some(Firing {
+            azimuth_centideg: previous,
+            t_us: t_last_fire,
+        });
+        true
     }
 
     /// Decodes the `pending` blocks of `packet` into the current scan and empties the range.
@@ -555,6 +626,39 @@ mod tests {
             scans.push(s);
         }
         scans
+    }
+
+    /// The one-step path for packets inside a scan yields exactly what the general path
+    /// yields, across cuts at odd angles, lost packets, an outage and the hour's wrap.
+    #[test]
+    fn the_fast_path_changes_nothing() {
+        let spinner = Spinner {
+            rpm: 613.0,
+            az0_centideg: 35_000.0,
+            t0_us: MICROS_PER_HOUR as f64 - 300_000.0,
+        };
+        let lose = |n: u64| (700..705).contains(&n) || (1500..1800).contains(&n) || n == 2100;
+        for cut in [0u16, 4_517, 17_999, 35_999] {
+            let config = ScanConfig {
+                cut_azimuth_centideg: cut,
+                ..ScanConfig::default()
+            };
+            let mut fast =
+                ScanAssembler::new(Model::Hdl64eS2, &ideal_64(), config).expect("assembler");
+            let mut slow = fast.clone();
+            slow.fast_path = false;
+            let mut a = Vec::new();
+            let mut b = Vec::new();
+            for n in (0..3000).filter(|&n| !lose(n)) {
+                let bytes = spinner.packet(n);
+                a.extend(fast.push_bytes(&bytes).expect("valid"));
+                b.extend(slow.push_bytes(&bytes).expect("valid"));
+            }
+            a.extend(std::iter::from_fn(|| fast.finish()));
+            b.extend(std::iter::from_fn(|| slow.finish()));
+            assert!(a.len() >= 8, "cut {cut}: {} scans", a.len());
+            assert_eq!(a, b, "cut {cut}");
+        }
     }
 
     fn rel(az: u16, cut: u16) -> u32 {
