@@ -90,7 +90,7 @@ pub enum PcapWriteError {
     /// Writing the file header or a record failed (a full disk, usually).
     #[error("cannot write {what} to {target} at byte {offset}: {source}")]
     Write {
-        /// The file (or "<writer>").
+        /// The file (or `"<writer>"`).
         target: String,
         /// "the file header" or "record N".
         what: String,

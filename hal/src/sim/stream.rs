@@ -40,7 +40,7 @@ pub struct StreamStats {
     pub packets: u64,
     /// Payload bytes sent.
     pub bytes: u64,
-    /// Datagrams the source reported longer than [`MAX_DATAGRAM`], sent truncated.
+    /// Datagrams the source reported longer than 2048 bytes, sent truncated.
     pub truncated: u64,
     /// Wall-clock time from the first to the last send.
     pub wall_s: f64,
