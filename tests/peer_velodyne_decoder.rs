@@ -15,7 +15,7 @@ use hal::pcap::{PcapFile, VELODYNE_DATA_PORT};
 use hal::velodyne::decode::PointDecoder;
 use hal::velodyne::status::StatusCycleAssembler;
 use hal::velodyne::{Calibration, Model, Packet};
-use truthcart_tests::{peer_python, run_ok, script, shared_data, truthcart_bin};
+use truthcart_tests::{peer_velodyne_points, run_ok, shared_data, truthcart_bin};
 
 /// (packet index, ring, firing time after the packet stamp in 10 ns steps): unique per return.
 type Key = (u32, u8, i64);
@@ -60,27 +60,10 @@ fn ours(pcap: &Path, model: Model, calibration: &Calibration) -> HashMap<Key, Pe
 }
 
 fn peer(pcap: &Path, model: &str, calibration: Option<&str>) -> HashMap<Key, PeerPoint> {
-    let dir = tempfile::tempdir().expect("tempdir");
-    let out = dir.path().join("points.f64");
-    let mut cmd = Command::new(peer_python());
-    cmd.arg(script("peer/velodyne_decoder_points.py"))
-        .arg("--pcap")
-        .arg(pcap)
-        .args(["--model", model])
-        .arg("--out")
-        .arg(&out);
-    if let Some(calibration) = calibration {
-        cmd.args(["--calibration", calibration]);
-    }
-    run_ok(&mut cmd);
-    let bytes = std::fs::read(&out).expect("peer output");
-    let values: Vec<f64> = bytes
-        .chunks_exact(8)
-        .map(|b| f64::from_le_bytes(b.try_into().expect("8 bytes")))
-        .collect();
     let mut points = HashMap::new();
-    for row in values.chunks_exact(8) {
-        let [packet, ring, t_s, x, y, z, intensity, _stamp] = row.try_into().expect("8 columns");
+    for [packet, ring, t_s, x, y, z, intensity, _stamp] in
+        peer_velodyne_points(pcap, model, calibration)
+    {
         // velodyne-decoder's frame is ROS's (x forward, y left): ours is (-y, x, z).
         let previous = points.insert(
             key(packet as usize, ring as u8, t_s * 1e6),

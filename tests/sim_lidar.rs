@@ -83,7 +83,7 @@ fn sim_run_writes_a_run_directory_the_lidar_tools_read() {
 #[test]
 fn velodyne_decoder_recovers_the_simulated_geometry() {
     use hal::sim::{RayCaster, Trajectory};
-    use truthcart_tests::{peer_python, script};
+    use truthcart_tests::peer_velodyne_points;
 
     let dir = tempfile::tempdir().expect("tempdir");
     let root = dir.path().join("run");
@@ -93,28 +93,14 @@ fn velodyne_decoder_recovers_the_simulated_geometry() {
             .arg(&root),
     );
     let run_dir = RunDir::new(&root);
-    let points = dir.path().join("points.f64");
-    run_ok(
-        Command::new(peer_python())
-            .arg(script("peer/velodyne_decoder_points.py"))
-            .arg("--pcap")
-            .arg(run_dir.lidar_pcap())
-            .args(["--model", "HDL64E_S2", "--calibration", "stream", "--out"])
-            .arg(&points),
-    );
+    let points = peer_velodyne_points(&run_dir.lidar_pcap(), "HDL64E_S2", Some("stream"));
     let sim = std::fs::read_to_string(run_dir.sim_toml()).expect("sim.toml");
     let sim = SimRunConfig::from_sim_toml(&sim, "sim.toml").expect("sim.toml parses");
     let world = World::load(run_dir.world_toml()).expect("world.toml");
     let trajectory = Trajectory::new(&world.path, &sim.trajectory).expect("trajectory");
     let caster = RayCaster::new(&world);
-    let bytes = std::fs::read(&points).expect("peer output");
-    let values: Vec<f64> = bytes
-        .chunks_exact(8)
-        .map(|b| f64::from_le_bytes(b.try_into().expect("8 bytes")))
-        .collect();
     let mut dists = Vec::new();
-    for row in values.chunks_exact(8).step_by(7) {
-        let [packet, _ring, t_s, x, y, z, _intensity, _stamp] = row.try_into().expect("8 columns");
+    for &[packet, _ring, t_s, x, y, z, _intensity, _stamp] in points.iter().step_by(7) {
         // Packet k of a run simulated from time 0 starts at k * 288 us; the peer's frame is
         // the platform's (x forward, y left, z up).
         let t = packet * 288e-6 + t_s;

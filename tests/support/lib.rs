@@ -79,3 +79,36 @@ pub fn run(cmd: &mut Command) -> Output {
     cmd.output()
         .unwrap_or_else(|e| panic!("could not start {cmd:?}: {e}"))
 }
+
+/// One point as the peer decoder reports it (`scripts/peer/velodyne_decoder_points.py`):
+/// `[packet_index, ring, time_s after the packet stamp, x, y, z, intensity, device_stamp_s]`,
+/// in velodyne-decoder's frame (x forward, y left, z up).
+pub type PeerPoint = [f64; 8];
+
+/// Decodes `pcap` with velodyne-decoder 3.1.0 (the peer, in the test venv), one packet at a
+/// time. `calibration`: a ROS YAML path, `"stream"` (recovered from the status bytes by the
+/// peer's own extractor), or `None` for a model with fixed angles.
+pub fn peer_velodyne_points(pcap: &Path, model: &str, calibration: Option<&str>) -> Vec<PeerPoint> {
+    let dir = tempfile::tempdir().expect("tempdir");
+    let out = dir.path().join("points.f64");
+    let mut cmd = Command::new(peer_python());
+    cmd.arg(script("peer/velodyne_decoder_points.py"))
+        .arg("--pcap")
+        .arg(pcap)
+        .args(["--model", model])
+        .arg("--out")
+        .arg(&out);
+    if let Some(calibration) = calibration {
+        cmd.args(["--calibration", calibration]);
+    }
+    run_ok(&mut cmd);
+    let bytes = std::fs::read(&out).expect("peer output");
+    bytes
+        .chunks_exact(8 * 8)
+        .map(|row| {
+            std::array::from_fn(|i| {
+                f64::from_le_bytes(row[8 * i..8 * i + 8].try_into().expect("8 bytes"))
+            })
+        })
+        .collect()
+}
