@@ -145,7 +145,20 @@ fn sim_stream_sends_every_packet_of_the_run_in_order() {
         .collect();
     assert!(expected.len() > 1000, "0.4 s is ~1389 packets");
 
-    let receiver = UdpSocket::bind("127.0.0.1:0").expect("bind");
+    // A receive buffer for the whole run, as the acquisition daemon requests one: a sender
+    // that was descheduled sends its late packets in a burst, and the default ~200 kB
+    // buffer drops some of them when the test machine is busy.
+    let socket = socket2::Socket::new(
+        socket2::Domain::IPV4,
+        socket2::Type::DGRAM,
+        Some(socket2::Protocol::UDP),
+    )
+    .expect("socket");
+    socket.set_recv_buffer_size(8 << 20).expect("SO_RCVBUF");
+    let granted = socket.recv_buffer_size().expect("SO_RCVBUF");
+    let addr: std::net::SocketAddr = "127.0.0.1:0".parse().expect("address");
+    socket.bind(&addr.into()).expect("bind");
+    let receiver: UdpSocket = socket.into();
     receiver
         .set_read_timeout(Some(Duration::from_secs(3)))
         .expect("timeout");
@@ -176,7 +189,7 @@ fn sim_stream_sends_every_packet_of_the_run_in_order() {
     assert_eq!(
         got.len(),
         expected.len(),
-        "{}",
+        "{} (receive buffer {granted} bytes)",
         String::from_utf8_lossy(&out.stdout)
     );
     for (i, (a, b)) in got.iter().zip(&expected).enumerate() {

@@ -209,7 +209,12 @@ mod tests {
     /// Every packet arrives, byte for byte and in order, on a loopback receiver.
     #[test]
     fn loopback_receiver_gets_every_packet_in_order() {
-        let receiver = UdpSocket::bind("127.0.0.1:0").expect("bind");
+        // Room for the whole stream, so a busy test machine cannot make the kernel drop any.
+        let socket = Socket::new(Domain::IPV4, Type::DGRAM, Some(Protocol::UDP)).expect("socket");
+        socket.set_recv_buffer_size(4 << 20).expect("SO_RCVBUF");
+        let addr: SocketAddr = "127.0.0.1:0".parse().expect("address");
+        socket.bind(&addr.into()).expect("bind");
+        let receiver: UdpSocket = socket.into();
         receiver
             .set_read_timeout(Some(Duration::from_secs(2)))
             .expect("timeout");
