@@ -25,7 +25,7 @@ fn sim_world_writes_the_default_world_and_bad_worlds_are_named() {
     let bad_file = dir.path().join("bad.toml");
     std::fs::write(&bad_file, bad).expect("write");
     let out = run(truthcart()
-        .args(["sim", "run", "--seconds", "0.1", "--world"])
+        .args(["sim", "run", "--lidar-only", "--seconds", "0.1", "--world"])
         .arg(&bad_file)
         .arg("--out")
         .arg(dir.path().join("run")));
@@ -46,7 +46,16 @@ fn sim_run_writes_a_run_directory_the_lidar_tools_read() {
     // 1.3 s holds the whole 4160-packet calibration cycle from its start.
     run_ok(
         truthcart()
-            .args(["sim", "run", "--seconds", "1.3", "--seed", "7", "--out"])
+            .args([
+                "sim",
+                "run",
+                "--lidar-only",
+                "--seconds",
+                "1.3",
+                "--seed",
+                "7",
+                "--out",
+            ])
             .arg(&root),
     );
     let run_dir = RunDir::new(&root);
@@ -89,7 +98,7 @@ fn velodyne_decoder_recovers_the_simulated_geometry() {
     let root = dir.path().join("run");
     run_ok(
         truthcart()
-            .args(["sim", "run", "--seconds", "1.3", "--out"])
+            .args(["sim", "run", "--lidar-only", "--seconds", "1.3", "--out"])
             .arg(&root),
     );
     let run_dir = RunDir::new(&root);
@@ -134,7 +143,7 @@ fn sim_stream_sends_every_packet_of_the_run_in_order() {
     let run_dir = dir.path().join("run");
     run_ok(
         truthcart()
-            .args(["sim", "run", "--seconds", "0.4", "--out"])
+            .args(["sim", "run", "--lidar-only", "--seconds", "0.4", "--out"])
             .arg(&run_dir),
     );
     let pcap = PcapFile::open(RunDir::new(&run_dir).lidar_pcap()).expect("pcap");

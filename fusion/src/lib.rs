@@ -1,2 +1,4 @@
 //! truthcart fusion: scans and frames in, a geo-tagged image database out.
 pub mod camera;
+pub mod markers;
+pub mod simulation;

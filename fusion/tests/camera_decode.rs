@@ -134,6 +134,7 @@ fn colours_survive_the_round_trip_for_every_pattern_and_sensor_mapping() {
         let params = DecodeParams {
             buffer_index: [5, 3, 1, 0, 2, 4],
             bayer,
+            plane_size: None,
         };
         let mut images: [Option<&Mat>; SENSORS] = [None; SENSORS];
         images[2] = Some(&scene);

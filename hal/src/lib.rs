@@ -8,6 +8,7 @@
 pub mod dc1394;
 pub mod ladybug;
 pub mod pcap;
+pub mod record;
 pub mod sim;
 pub mod source;
 pub mod velodyne;

@@ -116,6 +116,10 @@ pub struct DecodeParams {
     pub buffer_index: [u8; SENSORS],
     /// Colour layout of the reassembled mosaic.
     pub bayer: BayerPattern,
+    /// Size of every JPEG plane (width, height) when it is not the mode's (a simulated run
+    /// rendered at a reduced resolution, `sim run --resolution`); `None` = the mode's size,
+    /// which is all a real Ladybug3 sends.
+    pub plane_size: Option<(usize, usize)>,
 }
 
 impl Default for DecodeParams {
@@ -124,6 +128,7 @@ impl Default for DecodeParams {
         DecodeParams {
             buffer_index: [0, 1, 2, 3, 4, 5],
             bayer: BayerPattern::Rggb,
+            plane_size: None,
         }
     }
 }
@@ -348,7 +353,7 @@ impl Decoder {
         sensor: usize,
     ) -> Result<(), DecodeError> {
         let cam = self.params.cam(sensor)?;
-        let (ew, eh) = mode.plane_size();
+        let (ew, eh) = self.params.plane_size.unwrap_or(mode.plane_size());
         for (k, dst) in self.planes.iter_mut().enumerate() {
             let jpeg = frame.plane(cam, k).ok_or(DecodeError::MissingPlane {
                 sensor,

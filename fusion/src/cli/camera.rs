@@ -85,6 +85,7 @@ pub fn run(cmd: CameraCommand) -> anyhow::Result<ExitCode> {
             let params = DecodeParams {
                 buffer_index,
                 bayer,
+                plane_size: None,
             };
             extract(&inputs, &out, &sensors, params, quality)
         }

@@ -3,6 +3,7 @@
 pub mod camera;
 pub mod config;
 pub mod lidar;
+pub mod markers;
 pub mod sim;
 
 use std::process::ExitCode;
@@ -34,6 +35,11 @@ pub enum Command {
         #[command(subcommand)]
         cmd: lidar::LidarCommand,
     },
+    /// ArUco markers in images: detection with sub-pixel corners.
+    Markers {
+        #[command(subcommand)]
+        cmd: markers::MarkersCommand,
+    },
     /// The simulator: a synthetic building, a cart run and its sensors' recordings.
     Sim {
         #[command(subcommand)]
@@ -57,6 +63,7 @@ pub fn run(cli: Cli) -> anyhow::Result<ExitCode> {
         Command::Camera { cmd } => camera::run(cmd),
         Command::Config { cmd } => config::run(cmd),
         Command::Lidar { cmd } => lidar::run(cmd),
+        Command::Markers { cmd } => markers::run(cmd),
         Command::Sim { cmd } => sim::run(cmd),
     }
 }

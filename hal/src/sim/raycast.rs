@@ -236,6 +236,58 @@ impl RayCaster {
         if dx * dx + dy * dy < 1e-18 {
             return best;
         }
+        let (floor_z_m, oz, dz) = (self.floor_z_m, origin[2], dir[2]);
+        let Some((best_t, best_seg)) =
+            self.walk([origin[0], origin[1]], [dx, dy], best_t, |s, t| {
+                let z = oz + t * dz;
+                z <= s.top_z_m && z >= floor_z_m
+            })
+        else {
+            return best;
+        };
+        let s = &self.segments[best_seg as usize];
+        // Face the normal towards the ray's origin.
+        let facing = if s.normal[0] * dx + s.normal[1] * dy > 0.0 {
+            -1.0
+        } else {
+            1.0
+        };
+        Some(Hit {
+            t_m: best_t,
+            normal: [facing * s.normal[0], facing * s.normal[1], 0.0],
+            surface: Surface::Wall { segment: best_seg },
+            texture: s.texture,
+        })
+    }
+
+    /// The first wall segment the plan-view ray `origin + t * dir` crosses with
+    /// `0 < t < t_max_m`, whatever the walls' heights, and its `t` (in units of `dir`, which
+    /// need not be a unit vector): the camera renderer's coarse visibility pass.
+    #[inline]
+    pub fn first_segment_2d(
+        &self,
+        origin: [f64; 2],
+        dir: [f64; 2],
+        t_max_m: f64,
+    ) -> Option<(u32, f64)> {
+        if dir[0] * dir[0] + dir[1] * dir[1] < 1e-18 {
+            return None;
+        }
+        self.walk(origin, dir, t_max_m, |_, _| true)
+            .map(|(t, seg)| (seg, t))
+    }
+
+    /// The grid walk shared by [`RayCaster::cast`] and [`RayCaster::first_segment_2d`]: the
+    /// nearest crossing with `t < best_t` that `accept(segment, t)` allows, as `(t, segment)`.
+    #[inline(always)]
+    fn walk(
+        &self,
+        origin: [f64; 2],
+        dir: [f64; 2],
+        mut best_t: f64,
+        accept: impl Fn(&Segment, f64) -> bool,
+    ) -> Option<(f64, u32)> {
+        let (dx, dy) = (dir[0], dir[1]);
         // One reciprocal per axis serves the clip, the steps and the first boundaries.
         let inv_dx = if dx != 0.0 { 1.0 / dx } else { f64::INFINITY };
         let inv_dy = if dy != 0.0 { 1.0 / dy } else { f64::INFINITY };
@@ -258,7 +310,7 @@ impl RayCaster {
             ] {
                 if d == 0.0 {
                     if o < lo || o >= hi {
-                        return best;
+                        return None;
                     }
                 } else {
                     let (t0, t1) = ((lo - o) * inv, (hi - o) * inv);
@@ -267,7 +319,7 @@ impl RayCaster {
                 }
             }
             if t_enter > t_leave {
-                return best;
+                return None;
             }
         }
         let px = origin[0] + t_enter * dx;
@@ -318,8 +370,7 @@ impl RayCaster {
                 if !(t > 1e-9 && t < best_t && (0.0..=1.0).contains(&u)) {
                     continue;
                 }
-                let z = origin[2] + t * dir[2];
-                if z > s.top_z_m || z < self.floor_z_m {
+                if !accept(s, t) {
                     continue;
                 }
                 best_t = t;
@@ -346,22 +397,7 @@ impl RayCaster {
                 t_max_y += t_delta_y;
             }
         }
-        if best_seg != u32::MAX {
-            let s = &self.segments[best_seg as usize];
-            // Face the normal towards the ray's origin.
-            let facing = if s.normal[0] * dx + s.normal[1] * dy > 0.0 {
-                -1.0
-            } else {
-                1.0
-            };
-            return Some(Hit {
-                t_m: best_t,
-                normal: [facing * s.normal[0], facing * s.normal[1], 0.0],
-                surface: Surface::Wall { segment: best_seg },
-                texture: s.texture,
-            });
-        }
-        best
+        (best_seg != u32::MAX).then_some((best_t, best_seg))
     }
 }
 

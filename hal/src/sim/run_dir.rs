@@ -10,8 +10,9 @@
 //!                       `config::Config::to_toml`); it loads with `Config::from_toml_str`
 //!   lidar.pcap          Velodyne data packets as Ethernet/IPv4/UDP frames to port 2368,
 //!                       nanosecond pcap, record time = host receive time of each packet
-//!   camera/             the camera frame store with its index (written by the camera
-//!                       recorder or renderer; a LIDAR-only simulated run has none)
+//!   camera/             the camera frame store (`hal::record::frame_store`): frames.tcf,
+//!                       every camera frame as the camera sent it with its host arrival
+//!                       time, and frames.idx, its index (rebuilt from frames.tcf if lost)
 //!   sim.toml            simulated runs only: the `[sim]` settings (seed, loops, trajectory,
 //!                       LIDAR model settings, host epoch) that reproduce the run byte for byte
 //!   truth/              simulated runs only: ground truth in the environment frame E
@@ -19,6 +20,8 @@
 //!     platform.tum      platform pose, `t x y z qx qy qz qw`, t in host seconds, 100 Hz
 //!     landmarks.csv     `id,x,y,z,nx,ny,nz`: true marker centres and wall normals
 //!     survey.csv        `id,x,y,z`: the markers as surveyed with a tape (seeded error)
+//!     camera_frames.csv one row per camera frame and sensor: exposure and arrival time,
+//!                       the sensor's true pose (`hal::sim::truth::CAMERA_FRAMES_HEADER`)
 //! ```
 //!
 //! Host time: every timestamp in a run (pcap records, `platform.tum`, camera frames) is on one
@@ -32,6 +35,7 @@ use std::time::Instant;
 use serde::{Deserialize, Serialize};
 use thiserror::Error;
 
+use super::camera::{CameraSimConfig, CameraSimError, CameraSimulator, HeadModel};
 use super::lidar::{LidarSimConfig, LidarSimulator};
 use super::rng::mix64;
 use super::trajectory::{Trajectory, TrajectoryConfig, TrajectoryError};
@@ -39,6 +43,8 @@ use super::truth::{self, PLATFORM_RATE_HZ, SURVEY_SIGMA_M};
 use super::world::{World, WorldError};
 use super::world_file::WorldFileError;
 use crate::pcap::{PcapWriteError, PcapWriter, PcapWriterOptions};
+use crate::record::frame_store::{FrameStoreError, FrameStoreWriter, RecordMeta};
+use crate::source::CameraSource;
 use crate::velodyne::calibration::Calibration;
 use crate::velodyne::packet::PAYLOAD_LEN;
 use crate::velodyne::status::StatusError;
@@ -140,6 +146,11 @@ impl RunDir {
     pub fn survey_csv(&self) -> PathBuf {
         self.truth_dir().join("survey.csv")
     }
+
+    /// `truth/camera_frames.csv`.
+    pub fn camera_frames_csv(&self) -> PathBuf {
+        self.truth_dir().join("camera_frames.csv")
+    }
 }
 
 /// Everything that defines a simulated run besides the world, the calibration and the
@@ -156,6 +167,8 @@ pub struct SimRunConfig {
     pub trajectory: TrajectoryConfig,
     /// How the LIDAR behaves.
     pub lidar: LidarSimConfig,
+    /// How the camera behaves (used when the run has a camera).
+    pub camera: CameraSimConfig,
     /// Tape error of the survey, metres per axis.
     pub survey_sigma_m: f64,
     /// Rate of `truth/platform.tum`, Hz.
@@ -185,6 +198,10 @@ impl SimRunConfig {
                 seed: mix64(seed ^ 0x11DA) >> 1,
                 ..LidarSimConfig::default()
             },
+            camera: CameraSimConfig {
+                seed: mix64(seed ^ 0xCA3E) >> 1,
+                ..CameraSimConfig::default()
+            },
             survey_sigma_m: SURVEY_SIGMA_M,
             platform_rate_hz: PLATFORM_RATE_HZ,
             host: HostTimeline::default(),
@@ -206,6 +223,15 @@ pub struct RunSummary {
     pub simulated_s: f64,
     /// Wall-clock time the LIDAR simulation and pcap writing took, seconds.
     pub lidar_wall_s: f64,
+    /// Camera frames written (0 for a LIDAR-only run).
+    pub camera_frames: u64,
+    /// Bytes of camera frames written.
+    pub camera_bytes: u64,
+    /// Wall-clock time the camera rendering, encoding and writing took, seconds (it runs
+    /// alongside the LIDAR).
+    pub camera_wall_s: f64,
+    /// Wall-clock time of the whole run, seconds.
+    pub wall_s: f64,
 }
 
 impl RunSummary {
@@ -250,6 +276,12 @@ pub enum SimError {
     /// The pcap could not be written.
     #[error(transparent)]
     Pcap(#[from] PcapWriteError),
+    /// The camera simulator failed.
+    #[error("camera: {0}")]
+    Camera(#[from] CameraSimError),
+    /// The camera frame store could not be written.
+    #[error(transparent)]
+    FrameStore(#[from] FrameStoreError),
     /// A `sim.toml` that does not parse.
     #[error("{origin}: {message}")]
     Parse {
@@ -304,15 +336,19 @@ impl SimRunConfig {
     }
 }
 
-/// Simulates a LIDAR-only run of `world` and writes it as a run directory at `dir` (created if
-/// needed): `run.toml` (`config_snapshot_toml` as given), `sim.toml`, `lidar.pcap` and `truth/`.
-/// The pcap is streamed to disk, so memory stays flat however long the run.
-pub fn write_lidar_run(
+/// Simulates a run of `world` and writes it as a run directory at `dir` (created if needed):
+/// `run.toml` (`config_snapshot_toml` as given), `sim.toml`, `lidar.pcap`, `truth/` and, when
+/// `camera` is given (the head as `run.toml` describes it), the camera frame store and
+/// `truth/camera_frames.csv`. The LIDAR and the camera are simulated at the same time on
+/// their own threads; everything is streamed to disk, so memory stays flat however long the
+/// run.
+pub fn write_run(
     dir: &Path,
     world: &World,
     calibration: &Calibration,
     config: &SimRunConfig,
     config_snapshot_toml: &str,
+    camera: Option<&HeadModel>,
 ) -> Result<RunSummary, SimError> {
     world.validate().map_err(|source| SimError::World {
         name: world.name.clone(),
@@ -360,15 +396,56 @@ pub fn write_lidar_run(
     })?;
 
     let started = Instant::now();
-    let mut sim = LidarSimulator::new(
+    let lidar = LidarSimulator::new(
         world,
-        trajectory,
+        trajectory.clone(),
         calibration,
         config.lidar.clone(),
         config.host,
         0.0,
         Some(end_s),
     )?;
+    let camera = camera
+        .map(|head| {
+            CameraSimulator::new(
+                world,
+                trajectory,
+                head.clone(),
+                config.camera.clone(),
+                config.host,
+                config.lidar.sensor_height_m,
+                Some(end_s),
+            )
+        })
+        .transpose()?;
+    let (lidar_result, camera_result) = std::thread::scope(|scope| {
+        let camera_thread = camera.map(|cam| {
+            let run = &run;
+            let store_id = config.camera.seed;
+            scope.spawn(move || write_camera(run, cam, store_id))
+        });
+        let lidar = write_lidar(&run, lidar);
+        let camera =
+            camera_thread.map(|h| h.join().unwrap_or_else(|p| std::panic::resume_unwind(p)));
+        (lidar, camera)
+    });
+    let (lidar_packets, lidar_wall_s) = lidar_result?;
+    let (camera_frames, camera_bytes, camera_wall_s) =
+        camera_result.transpose()?.unwrap_or_default();
+    Ok(RunSummary {
+        lidar_packets,
+        simulated_s: end_s,
+        lidar_wall_s,
+        camera_frames,
+        camera_bytes,
+        camera_wall_s,
+        wall_s: started.elapsed().as_secs_f64(),
+    })
+}
+
+/// The LIDAR half of [`write_run`]: packets, wall seconds.
+fn write_lidar(run: &RunDir, mut sim: LidarSimulator) -> Result<(u64, f64), SimError> {
+    let started = Instant::now();
     let mut pcap = PcapWriter::create(run.lidar_pcap(), PcapWriterOptions::default())?;
     let mut buf = [0u8; PAYLOAD_LEN];
     let mut packets = 0;
@@ -377,11 +454,53 @@ pub fn write_lidar_run(
         packets += 1;
     }
     pcap.sync()?;
-    Ok(RunSummary {
-        lidar_packets: packets,
-        simulated_s: end_s,
-        lidar_wall_s: started.elapsed().as_secs_f64(),
-    })
+    Ok((packets, started.elapsed().as_secs_f64()))
+}
+
+/// The camera half of [`write_run`]: every frame through the [`CameraSource`] interface into
+/// the frame store (as the recorder would store them), and each frame's truth. Frames, bytes,
+/// wall seconds.
+fn write_camera(
+    run: &RunDir,
+    mut sim: CameraSimulator,
+    store_id: u64,
+) -> Result<(u64, u64, f64), SimError> {
+    let started = Instant::now();
+    // A fixed store id: the same seed writes the same bytes.
+    let mut store = FrameStoreWriter::create_with_store_id(&run.camera_dir(), store_id)?;
+    let truth_path = run.camera_frames_csv();
+    let io = |source| SimError::Io {
+        path: truth_path.clone(),
+        source,
+    };
+    let mut truth_csv = BufWriter::new(File::create(&truth_path).map_err(io)?);
+    writeln!(truth_csv, "{}", truth::CAMERA_FRAMES_HEADER).map_err(io)?;
+    let mut buf = vec![0u8; sim.max_frame_len()];
+    let timeline = *sim.timeline();
+    let mut poses = Vec::with_capacity(crate::ladybug::SENSORS);
+    while let Some(meta) = sim.next_frame(&mut buf)? {
+        let frame = &buf[..meta.len.min(buf.len())];
+        store.append(&RecordMeta::from_camera(&meta), frame)?;
+        let Some(t) = sim.last_truth() else { continue };
+        poses.clear();
+        poses.extend((0..crate::ladybug::SENSORS).filter_map(|s| sim.sensor_pose(&t, s)));
+        truth::write_camera_frame_rows(
+            &mut truth_csv,
+            t.index,
+            t.sequence,
+            timeline.host_s(t.exposure_s),
+            t.arrival_host_ns as f64 * 1e-9,
+            &poses,
+        )
+        .map_err(io)?;
+    }
+    store.sync()?;
+    truth_csv.flush().map_err(io)?;
+    Ok((
+        store.frames(),
+        store.bytes_written(),
+        started.elapsed().as_secs_f64(),
+    ))
 }
 
 #[cfg(test)]
@@ -399,7 +518,7 @@ mod tests {
             ..SimRunConfig::with_seed(9)
         };
         let a = tmp.path().join("a");
-        let summary = write_lidar_run(&a, &world, &cal, &config, "[lidar]\n").expect("run a");
+        let summary = write_run(&a, &world, &cal, &config, "[lidar]\n", None).expect("run a");
         assert_eq!(summary.lidar_packets, 1041);
         let run = RunDir::new(&a);
         for p in [
@@ -421,7 +540,7 @@ mod tests {
         );
 
         let b = tmp.path().join("b");
-        write_lidar_run(&b, &world, &cal, &config, "[lidar]\n").expect("run b");
+        write_run(&b, &world, &cal, &config, "[lidar]\n", None).expect("run b");
         for (x, y) in [
             (run.lidar_pcap(), RunDir::new(&b).lidar_pcap()),
             (run.platform_tum(), RunDir::new(&b).platform_tum()),

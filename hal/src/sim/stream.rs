@@ -12,7 +12,7 @@ use std::time::{Duration, Instant};
 
 use socket2::{Domain, Protocol, Socket, Type};
 
-use crate::source::LidarSource;
+use crate::source::{CameraFrameMeta, CameraSource, LidarSource};
 
 /// Sleeping is coarse (tens of microseconds late on a loaded machine); the last stretch
 /// before a packet is due is spun, so packets leave within a few microseconds of their time.
@@ -112,10 +112,42 @@ fn sender_socket(destination: SocketAddr) -> Result<UdpSocket, StreamError> {
     Ok(socket.into())
 }
 
-/// Sends every packet of `source` to `config.destination`, paced by the packets' own times.
+/// A shared time base for paced streams: recording host time `origin_ns` happens at `start`
+/// on this machine, and the recording plays `speed` times as fast. A LIDAR stream and a
+/// camera source paced by the same clock stay aligned as they were recorded.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct StreamClock {
+    /// The recording's host time that plays at `start`, ns.
+    pub origin_ns: u64,
+    /// When `origin_ns` plays.
+    pub start: Instant,
+    /// Playback speed factor (> 0).
+    pub speed: f64,
+}
+
+impl StreamClock {
+    /// When recording time `t_ns` plays (times before the origin play at the start).
+    pub fn due(&self, t_ns: u64) -> Instant {
+        let offset_s = t_ns.saturating_sub(self.origin_ns) as f64 * 1e-9 / self.speed;
+        self.start + Duration::from_secs_f64(offset_s)
+    }
+}
+
+/// Sends every packet of `source` to `config.destination`, paced by the packets' own times
+/// (the first packet is sent at once).
 pub fn stream_lidar<S: LidarSource>(
     source: &mut S,
     config: &StreamConfig,
+) -> Result<StreamStats, StreamError> {
+    stream_lidar_with_clock(source, config, None)
+}
+
+/// [`stream_lidar`] on a given clock (its `speed` wins over `config.speed`), so that other
+/// streams of the same recording (a [`PacedCamera`]) play aligned with it.
+pub fn stream_lidar_with_clock<S: LidarSource>(
+    source: &mut S,
+    config: &StreamConfig,
+    clock: Option<StreamClock>,
 ) -> Result<StreamStats, StreamError> {
     if let Some(speed) = config.speed {
         if !(speed.is_finite() && speed > 0.0) {
@@ -138,9 +170,13 @@ pub fn stream_lidar<S: LidarSource>(
             }
         };
         let (t0_ns, start) = *first.get_or_insert((meta.t_host_ns, Instant::now()));
-        if let Some(speed) = config.speed {
-            let offset_s = meta.t_host_ns.saturating_sub(t0_ns) as f64 * 1e-9 / speed;
-            let due = start + Duration::from_secs_f64(offset_s);
+        let pacing = clock.or(config.speed.map(|speed| StreamClock {
+            origin_ns: t0_ns,
+            start,
+            speed,
+        }));
+        if let Some(clock) = pacing {
+            let due = clock.due(meta.t_host_ns);
             wait_until(due);
             let late = Instant::now().saturating_duration_since(due).as_secs_f64();
             stats.max_lateness_s = stats.max_lateness_s.max(late);
@@ -173,6 +209,56 @@ pub fn stream_lidar<S: LidarSource>(
     Ok(stats)
 }
 
+/// A camera source delivered at the pace its frames were recorded, on a [`StreamClock`]:
+/// how a simulated or recorded camera feeds the live acquisition runtime through the same
+/// [`CameraSource`] interface as the real camera, aligned with the LIDAR's UDP stream.
+/// Like a live driver, it stamps each frame on delivery (CLOCK_MONOTONIC, the acquisition
+/// host timeline); the frame's own cycle-time stamp and sequence id are untouched.
+pub struct PacedCamera<S> {
+    inner: S,
+    clock: StreamClock,
+}
+
+impl<S: CameraSource> PacedCamera<S> {
+    /// Paces `inner` by `clock`.
+    pub fn new(inner: S, clock: StreamClock) -> PacedCamera<S> {
+        PacedCamera { inner, clock }
+    }
+
+    /// The wrapped source.
+    pub fn into_inner(self) -> S {
+        self.inner
+    }
+}
+
+impl<S: CameraSource> CameraSource for PacedCamera<S> {
+    type Error = S::Error;
+
+    fn max_frame_len(&self) -> usize {
+        self.inner.max_frame_len()
+    }
+
+    fn next_frame(&mut self, buf: &mut [u8]) -> Result<Option<CameraFrameMeta>, Self::Error> {
+        let Some(mut meta) = self.inner.next_frame(buf)? else {
+            return Ok(None);
+        };
+        wait_until(self.clock.due(meta.t_host_ns));
+        meta.t_host_ns = monotonic_ns();
+        Ok(Some(meta))
+    }
+}
+
+/// CLOCK_MONOTONIC now, ns.
+fn monotonic_ns() -> u64 {
+    let mut ts = libc::timespec {
+        tv_sec: 0,
+        tv_nsec: 0,
+    };
+    // SAFETY: clock_gettime writes one timespec; CLOCK_MONOTONIC always exists on Linux.
+    unsafe { libc::clock_gettime(libc::CLOCK_MONOTONIC, &mut ts) };
+    ts.tv_sec as u64 * 1_000_000_000 + ts.tv_nsec as u64
+}
+
 /// Sleeps until shortly before `due`, then spins to it.
 fn wait_until(due: Instant) {
     loop {
@@ -191,6 +277,59 @@ fn wait_until(due: Instant) {
 
 #[cfg(test)]
 mod tests {
+    #[test]
+    fn a_paced_camera_delivers_no_earlier_than_recorded_and_restamps() {
+        use crate::source::camera::copy_frame;
+        /// Four frames recorded 20 ms apart.
+        struct Recorded(u64);
+        impl CameraSource for Recorded {
+            type Error = std::io::Error;
+            fn max_frame_len(&self) -> usize {
+                4
+            }
+            fn next_frame(
+                &mut self,
+                buf: &mut [u8],
+            ) -> Result<Option<CameraFrameMeta>, Self::Error> {
+                if self.0 == 4 {
+                    return Ok(None);
+                }
+                self.0 += 1;
+                copy_frame(&[self.0 as u8; 4], buf);
+                Ok(Some(CameraFrameMeta {
+                    len: 4,
+                    t_host_ns: 5_000_000_000 + self.0 * 20_000_000,
+                    cycle_time: None,
+                    sequence: Some(self.0 as u32),
+                    mode: crate::ladybug::Mode::Jpeg,
+                    dropped: 0,
+                }))
+            }
+        }
+        let start = Instant::now();
+        let clock = StreamClock {
+            origin_ns: 5_000_000_000,
+            start,
+            speed: 2.0,
+        };
+        let mut cam = PacedCamera::new(Recorded(0), clock);
+        let mut buf = [0u8; 4];
+        let mut stamps = Vec::new();
+        while let Some(meta) = cam.next_frame(&mut buf).expect("frame") {
+            // Never before its time on the shared clock (frame k is due k * 10 ms in).
+            let due = clock.due(5_000_000_000 + meta.sequence.unwrap() as u64 * 20_000_000);
+            assert!(Instant::now() >= due);
+            assert_eq!(buf, [meta.sequence.unwrap() as u8; 4]);
+            stamps.push(meta.t_host_ns);
+        }
+        assert_eq!(stamps.len(), 4);
+        assert!(
+            stamps.windows(2).all(|w| w[1] > w[0]),
+            "restamped on the monotonic clock"
+        );
+        assert!(start.elapsed() >= Duration::from_millis(40));
+    }
+
     use super::*;
     use crate::velodyne::test_pattern::{TestPattern, TestPatternConfig};
     use crate::velodyne::Calibration;

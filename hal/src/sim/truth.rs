@@ -52,6 +52,74 @@ pub fn write_platform_tum<W: Write>(
     Ok(())
 }
 
+/// A rotation matrix (row-major) as a unit quaternion `[x, y, z, w]` with `w >= 0`
+/// (Shepperd's method: the largest of the four candidates is the one to divide by).
+pub fn quaternion_xyzw(r: &[[f64; 3]; 3]) -> [f64; 4] {
+    let trace = r[0][0] + r[1][1] + r[2][2];
+    let q = if trace > 0.0 {
+        let s = (trace + 1.0).sqrt() * 2.0;
+        [
+            (r[2][1] - r[1][2]) / s,
+            (r[0][2] - r[2][0]) / s,
+            (r[1][0] - r[0][1]) / s,
+            s / 4.0,
+        ]
+    } else if r[0][0] > r[1][1] && r[0][0] > r[2][2] {
+        let s = (1.0 + r[0][0] - r[1][1] - r[2][2]).sqrt() * 2.0;
+        [
+            s / 4.0,
+            (r[0][1] + r[1][0]) / s,
+            (r[0][2] + r[2][0]) / s,
+            (r[2][1] - r[1][2]) / s,
+        ]
+    } else if r[1][1] > r[2][2] {
+        let s = (1.0 + r[1][1] - r[0][0] - r[2][2]).sqrt() * 2.0;
+        [
+            (r[0][1] + r[1][0]) / s,
+            s / 4.0,
+            (r[1][2] + r[2][1]) / s,
+            (r[0][2] - r[2][0]) / s,
+        ]
+    } else {
+        let s = (1.0 + r[2][2] - r[0][0] - r[1][1]).sqrt() * 2.0;
+        [
+            (r[0][2] + r[2][0]) / s,
+            (r[1][2] + r[2][1]) / s,
+            s / 4.0,
+            (r[1][0] - r[0][1]) / s,
+        ]
+    };
+    let n = (q[0] * q[0] + q[1] * q[1] + q[2] * q[2] + q[3] * q[3]).sqrt();
+    let sign = if q[3] < 0.0 { -1.0 } else { 1.0 };
+    q.map(|v| sign * v / n)
+}
+
+/// The header of `camera_frames.csv`: one row per frame and sensor, the sensor's true pose in
+/// E at exposure (optical centre, and the rotation E-from-sensor with the sensor frame x
+/// right, y down, z forward), times in host seconds.
+pub const CAMERA_FRAMES_HEADER: &str =
+    "frame,sequence,sensor,t_exposure,t_arrival,x,y,z,qx,qy,qz,qw";
+
+/// Writes the rows of one frame of `camera_frames.csv`.
+pub fn write_camera_frame_rows<W: Write>(
+    out: &mut W,
+    frame: u64,
+    sequence: u32,
+    t_exposure_host_s: f64,
+    t_arrival_host_s: f64,
+    sensor_poses: &[([[f64; 3]; 3], [f64; 3])],
+) -> io::Result<()> {
+    for (s, (r, c)) in sensor_poses.iter().enumerate() {
+        let q = quaternion_xyzw(r);
+        writeln!(
+            out,
+            "{frame},{sequence},s{s},{t_exposure_host_s:.6},{t_arrival_host_s:.6},{:.6},{:.6},{:.6},{:.9},{:.9},{:.9},{:.9}",
+            c[0], c[1], c[2], q[0], q[1], q[2], q[3]
+        )?;
+    }
+    Ok(())
+}
+
 /// Writes `landmarks.csv`: the markers' true centres and normals.
 pub fn write_landmarks_csv<W: Write>(out: &mut W, world: &World) -> io::Result<()> {
     writeln!(out, "id,x,y,z,nx,ny,nz")?;
@@ -92,6 +160,32 @@ pub fn write_survey_csv<W: Write>(
 
 #[cfg(test)]
 mod tests {
+    #[test]
+    fn quaternions_of_rotations_round_trip() {
+        // Rotations about each axis by angles that exercise every branch of Shepperd's method.
+        for (axis, angle) in [(2usize, 0.3f64), (0, 3.0), (1, 3.0), (2, 3.1), (0, -1.2)] {
+            let (s, c) = angle.sin_cos();
+            let mut r = [[0.0; 3]; 3];
+            let (i, j) = ((axis + 1) % 3, (axis + 2) % 3);
+            r[axis][axis] = 1.0;
+            r[i][i] = c;
+            r[j][j] = c;
+            r[i][j] = -s;
+            r[j][i] = s;
+            let q = quaternion_xyzw(&r);
+            let (hs, hc) = (angle / 2.0).sin_cos();
+            let sign = if hc < 0.0 { -1.0 } else { 1.0 };
+            let mut want = [0.0, 0.0, 0.0, sign * hc];
+            want[axis] = sign * hs;
+            for k in 0..4 {
+                assert!(
+                    (q[k] - want[k]).abs() < 1e-12,
+                    "axis {axis} angle {angle}: {q:?} vs {want:?}"
+                );
+            }
+        }
+    }
+
     use super::super::trajectory::TrajectoryConfig;
     use super::*;
 

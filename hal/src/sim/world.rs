@@ -52,6 +52,18 @@ pub struct Texture {
     pub scale_m: f64,
     /// Mean diffuse reflectivity 0..1 (the LIDAR intensity and the image brightness).
     pub reflectivity: f64,
+    /// Relative colour (red, green, blue) the camera sees, each 0..=2 and 1 = neutral grey;
+    /// the LIDAR ignores it (it sees only `reflectivity`, at 905 nm).
+    #[serde(default = "neutral_tint", skip_serializing_if = "is_neutral_tint")]
+    pub tint: [f64; 3],
+}
+
+fn neutral_tint() -> [f64; 3] {
+    [1.0; 3]
+}
+
+fn is_neutral_tint(t: &[f64; 3]) -> bool {
+    *t == [1.0; 3]
 }
 
 fn default_texture_scale_m() -> f64 {
@@ -118,6 +130,32 @@ fn default_marker_side_m() -> f64 {
     MARKER_SIDE_M
 }
 
+/// A poster or sign on a wall: a rectangle of seeded procedural artwork (blocks, discs and
+/// lines of "text"), each one different, so that image features can be matched between
+/// frames and against the database later. The camera sees posters; the LIDAR does not (paper
+/// is flush with the wall).
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct Poster {
+    /// Name used in error messages.
+    pub name: String,
+    /// Centre, x in E, metres.
+    pub x_m: f64,
+    /// Centre, y in E, metres.
+    pub y_m: f64,
+    /// Centre height above the floor, metres.
+    pub height_m: f64,
+    /// Horizontal unit normal (x, y) pointing out of the wall.
+    pub normal: [f64; 2],
+    /// Width, metres.
+    pub width_m: f64,
+    /// Height of the sheet, metres.
+    pub tall_m: f64,
+    /// Seed of the artwork.
+    #[serde(default)]
+    pub seed: u64,
+}
+
 /// The start pose and the waypoints of one loop.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields)]
@@ -161,6 +199,9 @@ pub struct World {
     /// The markers.
     #[serde(default)]
     pub markers: Vec<Marker>,
+    /// Posters and signs.
+    #[serde(default)]
+    pub posters: Vec<Poster>,
 }
 
 /// What is wrong with a world, naming the item.
@@ -286,6 +327,22 @@ pub enum WorldError {
         id: u32,
         /// What is wrong.
         reason: String,
+    },
+    /// A poster that is not flat on a wall, or does not fit on it.
+    #[error("poster \"{name}\": {reason}")]
+    PosterPlacement {
+        /// The poster's name.
+        name: String,
+        /// What is wrong.
+        reason: String,
+    },
+    /// A texture tint outside 0..=2.
+    #[error("texture {id}: tint {tint:?} must have three components in 0..=2")]
+    Tint {
+        /// The texture id.
+        id: u32,
+        /// The value.
+        tint: [f64; 3],
     },
     /// Too few waypoints for a loop.
     #[error("path has {count} waypoints, a loop needs at least 3")]
@@ -424,6 +481,7 @@ impl World {
         self.validate_textures()?;
         self.validate_walls()?;
         self.validate_markers()?;
+        self.validate_posters()?;
         self.validate_path()
     }
 
@@ -436,6 +494,12 @@ impl World {
                 return Err(WorldError::Reflectivity {
                     id: t.id,
                     reflectivity: t.reflectivity,
+                });
+            }
+            if !t.tint.iter().all(|c| (0.0..=2.0).contains(c)) {
+                return Err(WorldError::Tint {
+                    id: t.id,
+                    tint: t.tint,
                 });
             }
             if !(t.scale_m.is_finite() && t.scale_m > 0.0) {
@@ -618,6 +682,95 @@ impl World {
         Ok(())
     }
 
+    /// The wall segment a flat item centred at `p` with outward normal `normal` lies on:
+    /// the nearest segment within [`MARKER_ON_WALL_TOLERANCE_M`] whose normal matches.
+    /// Returns the wall and the distance of the nearest segment either way.
+    pub fn wall_under(&self, p: [f64; 2], normal: [f64; 2]) -> Result<&Wall, (String, f64)> {
+        let mut nearest: Option<(f64, &Wall, [f64; 2], [f64; 2])> = None;
+        for wall in &self.walls {
+            for (a, b) in wall.segments() {
+                let d = point_segment_distance(p, a, b);
+                if nearest.is_none_or(|(best, ..)| d < best) {
+                    nearest = Some((d, wall, a, b));
+                }
+            }
+        }
+        let Some((_, wall, a, b)) = nearest.filter(|(d, ..)| *d <= MARKER_ON_WALL_TOLERANCE_M)
+        else {
+            return Err((
+                nearest.map(|n| n.1.name.clone()).unwrap_or_default(),
+                nearest.map_or(f64::INFINITY, |n| n.0),
+            ));
+        };
+        let e = sub(b, a);
+        let len_e = dot(e, e).sqrt();
+        let len_n = dot(normal, normal).sqrt();
+        let sin_off = if len_n > 0.0 {
+            (dot(e, normal) / (len_e * len_n)).abs()
+        } else {
+            1.0
+        };
+        if (len_n - 1.0).abs() > 1e-3 || sin_off > MARKER_NORMAL_TOLERANCE_DEG.to_radians().sin() {
+            return Err((wall.name.clone(), 0.0));
+        }
+        Ok(wall)
+    }
+
+    fn validate_posters(&self) -> Result<(), WorldError> {
+        for p in &self.posters {
+            let bad = |reason: String| WorldError::PosterPlacement {
+                name: p.name.clone(),
+                reason,
+            };
+            let finite = [
+                p.x_m,
+                p.y_m,
+                p.height_m,
+                p.normal[0],
+                p.normal[1],
+                p.width_m,
+                p.tall_m,
+            ]
+            .iter()
+            .all(|v| v.is_finite());
+            if !finite {
+                return Err(WorldError::NotFinite {
+                    item: format!("poster \"{}\"", p.name),
+                });
+            }
+            let wall = self
+                .wall_under([p.x_m, p.y_m], p.normal)
+                .map_err(|(wall, d)| {
+                    if d > 0.0 {
+                        bad(format!(
+                            "centre ({:.3}, {:.3}) is not on a wall: the nearest, \"{wall}\", is \
+                         {d:.3} m away",
+                            p.x_m, p.y_m
+                        ))
+                    } else {
+                        bad(format!(
+                            "normal ({}, {}) is not a unit vector perpendicular to wall \"{wall}\"",
+                            p.normal[0], p.normal[1]
+                        ))
+                    }
+                })?;
+            let top = self.wall_top_z_m(wall) - self.floor_z_m;
+            let half = p.tall_m / 2.0;
+            if !(p.width_m > 0.0
+                && p.tall_m > 0.0
+                && p.height_m - half >= 0.0
+                && p.height_m + half <= top)
+            {
+                return Err(bad(format!(
+                    "a {} m x {} m poster centred at height_m = {} does not fit on wall \"{}\" \
+                     (0 to {top} m)",
+                    p.width_m, p.tall_m, p.height_m, wall.name
+                )));
+            }
+        }
+        Ok(())
+    }
+
     fn validate_path(&self) -> Result<(), WorldError> {
         let path = &self.path;
         if path.waypoints.len() < 3 {
@@ -675,7 +828,7 @@ impl World {
     /// left and the outer walls on its right, where sensor s1 (yaw -86 deg) looks: markers
     /// 1..24 are on the outer walls, numbered in driving order, at camera height.
     pub fn thesis_hallway() -> World {
-        let textures = vec![
+        let mut textures = vec![
             texture(0, "carpet", TextureKind::Noise, 0.3, 0.2),
             texture(1, "painted wall", TextureKind::Noise, 1.5, 0.6),
             texture(2, "office block", TextureKind::Stripes, 1.2, 0.5),
@@ -683,6 +836,17 @@ impl World {
             texture(4, "concrete pillar", TextureKind::Noise, 0.1, 0.45),
             texture(5, "ceiling tiles", TextureKind::Stripes, 0.6, 0.8),
         ];
+        // Colour for the camera: blue-grey carpet, cream walls, warm doors and brick.
+        for (t, tint) in textures.iter_mut().zip([
+            [0.8, 0.9, 1.25],
+            [1.05, 1.0, 0.9],
+            [1.2, 1.0, 0.75],
+            [1.4, 0.8, 0.6],
+            [1.0, 1.0, 1.0],
+            [1.0, 1.0, 1.0],
+        ]) {
+            t.tint = tint;
+        }
         let outer = Wall {
             name: "outer".to_owned(),
             points: vec![
@@ -781,6 +945,35 @@ impl World {
                 });
             }
         }
+        // Posters between the markers on both sides of the corridors, so that every stretch of
+        // the loop has distinctive image features (seed = position in the list).
+        let mut posters = Vec::new();
+        let poster_sites: [([f64; 2], [f64; 2]); 12] = [
+            ([-1.0, 0.2], [0.0, 1.0]),
+            ([15.0, 0.2], [0.0, 1.0]),
+            ([22.0, 10.0], [-1.0, 0.0]),
+            ([8.0, 24.2], [0.0, -1.0]),
+            ([-10.0, 24.2], [0.0, -1.0]),
+            ([-22.0, 9.0], [1.0, 0.0]),
+            ([-10.0, 0.2], [0.0, 1.0]),
+            ([0.0, 2.2], [0.0, -1.0]),
+            ([16.0, 2.2], [0.0, -1.0]),
+            ([20.0, 8.0], [1.0, 0.0]),
+            ([-2.0, 22.2], [0.0, 1.0]),
+            ([-20.0, 14.0], [-1.0, 0.0]),
+        ];
+        for (i, (p, normal)) in poster_sites.into_iter().enumerate() {
+            posters.push(Poster {
+                name: format!("poster {}", i + 1),
+                x_m: p[0],
+                y_m: p[1],
+                height_m: 1.45,
+                normal,
+                width_m: if i % 2 == 0 { 0.6 } else { 0.84 },
+                tall_m: if i % 2 == 0 { 0.84 } else { 0.6 },
+                seed: i as u64 + 1,
+            });
+        }
         World {
             name: "thesis hallway loop".to_owned(),
             floor_z_m: 0.0,
@@ -796,6 +989,7 @@ impl World {
             textures,
             walls: vec![outer, block, pillar, lobby_bench],
             markers,
+            posters,
         }
     }
 }
@@ -807,6 +1001,7 @@ fn texture(id: u32, name: &str, kind: TextureKind, scale_m: f64, reflectivity: f
         kind,
         scale_m,
         reflectivity,
+        tint: neutral_tint(),
     }
 }
 

@@ -23,6 +23,7 @@
 //! kind = "noise"           # plain | stripes | bricks | noise
 //! scale_m = 1.5            # feature size (default 0.5)
 //! reflectivity = 0.6       # 0..1: LIDAR intensity, image brightness
+//! tint = [1.05, 1.0, 0.9]  # camera colour (red, green, blue), 0..2, default [1, 1, 1]
 //!
 //! [[walls]]                # a vertical wall: a polyline extruded from the floor
 //! name = "outer"           # used in error messages
@@ -38,11 +39,21 @@
 //! height_m = 0.934         # centre above the floor (default 0.934)
 //! normal = [0.0, 1.0]      # unit, out of the wall, perpendicular to it
 //! side_m = 0.082           # default 0.082
+//!
+//! [[posters]]              # posters and signs: seeded procedural artwork, camera only
+//! name = "poster 1"        # used in error messages
+//! x_m = -1.0               # centre, on a wall (within 0.01 m)
+//! y_m = 0.2
+//! height_m = 1.45          # centre above the floor
+//! normal = [0.0, 1.0]      # unit, out of the wall
+//! width_m = 0.6
+//! tall_m = 0.84
+//! seed = 1                 # the artwork (default 0)
 //! ```
 //!
 //! Doors and alcoves are notches in a wall's polyline, pillars small closed polylines.
 //! Loading rejects, naming the item: unknown keys (with the line), a wall that intersects
-//! itself or has a zero-length segment, duplicate marker ids, a marker off every wall, a
+//! itself or has a zero-length segment, duplicate marker ids, a marker or poster off every wall, a
 //! texture that is not defined, and a path leg that passes through a wall.
 
 use std::path::{Path, PathBuf};

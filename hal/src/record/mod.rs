@@ -1,0 +1,11 @@
+//! The on-disk formats of a recorded run: what the acquisition recorder writes on the cart and
+//! the simulator writes on a desk, so every tool reads both alike.
+//!
+//! - [`frame_store`]: the camera frame store (`RUN_DIR/camera/`), an append-only file of
+//!   checksummed frame records plus an index that can always be rebuilt from it: written by
+//!   [`FrameStoreWriter`], read in place by [`FrameStore`], repaired after a crash by
+//!   [`frame_store::recover`], replayed as a camera by [`FrameStoreSource`].
+
+pub mod frame_store;
+
+pub use frame_store::{FrameStore, FrameStoreError, FrameStoreSource, FrameStoreWriter};

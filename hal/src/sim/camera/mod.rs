@@ -1,0 +1,19 @@
+//! The simulated Ladybug3: six sensors rendering the world from the moving cart, frames on
+//! the camera's own (slightly fast) clock, encoded in the real FORMAT7_7 JPEG layout.
+//!
+//! - [`lens`]: pinhole + plumb-bob distortion, forward and inverted.
+//! - [`appearance`]: textures, markers (OpenCV's real 6x6_250 bits) and posters on surfaces.
+//! - [`render`]: one sensor's image, straight into its Bayer planes.
+//! - [`clock`]: frame times, cycle-time stamps, sequence ids, arrival times.
+//! - [`simulator`]: the whole head as a [`crate::source::CameraSource`].
+
+pub mod appearance;
+pub mod clock;
+pub mod lens;
+pub mod render;
+pub mod simulator;
+
+pub use clock::{CameraClock, CameraClockConfig};
+pub use lens::Lens;
+pub use render::{BayerCells, Exposure, Scene, SensorModel, SensorView, RGGB};
+pub use simulator::{CameraSimConfig, CameraSimError, CameraSimulator, FrameTruth, HeadModel};
