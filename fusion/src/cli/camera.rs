@@ -14,6 +14,7 @@ use hal::ladybug::frame::Frame;
 use hal::ladybug::raw::RawFrame;
 use hal::ladybug::replay::{FrameFilesSource, PgrSource};
 use hal::ladybug::{ErrorCounts, ErrorKind, Mode, SENSORS};
+use hal::record::frame_store::FrameStoreSource;
 use hal::source::{CameraFrameMeta, CameraSource};
 
 /// `truthcart camera ...`
@@ -28,7 +29,8 @@ pub enum CameraCommand {
     },
     /// Write every frame's sensor images (`<frame>_<sensor>.jpg`) and a `frames.csv`
     /// (`frame,sensor,t_host_s,t_camera_s,sequence`) from .pgr streams, libdc1394
-    /// `ladybug.c` frame files, or a run directory holding them.
+    /// `ladybug.c` frame files, truthcart frame stores (`camera/frames.tcf`), or a run
+    /// directory holding them.
     Extract {
         /// Inputs: .pgr files, frame files (`<name>-NNNNN.raw`), or a directory of them.
         #[arg(required = true)]
@@ -233,6 +235,27 @@ fn hal_format7_index(mode: u32) -> Option<u8> {
 enum Input {
     Pgr(PathBuf),
     FrameFiles(Vec<PathBuf>),
+    /// A frame store directory, and the JPEG plane size its run.toml records when it is not
+    /// the camera's own (a simulated run at a reduced resolution).
+    FrameStore(PathBuf, Option<(usize, usize)>),
+}
+
+/// The plane size of the images the run's `run.toml` (beside the `camera/` directory `dir`)
+/// describes, when it differs from the Ladybug3's 1616x1232.
+fn recorded_plane_size(dir: &Path) -> anyhow::Result<Option<(usize, usize)>> {
+    let Some(run_toml) = dir.parent().map(|p| p.join("run.toml")) else {
+        return Ok(None);
+    };
+    if !run_toml.is_file() {
+        return Ok(None);
+    }
+    let cart = config::Config::load(&run_toml).map_err(|e| anyhow::anyhow!("{e}"))?;
+    let s0 = cart.camera.sensors.get(config::camera::SensorId::S0);
+    let (w, h) = (s0.width as usize, s0.height as usize);
+    Ok(
+        ((w, h) != (hal::ladybug::SENSOR_WIDTH, hal::ladybug::SENSOR_HEIGHT))
+            .then_some((w / 2, h / 2)),
+    )
 }
 
 /// The recordings in the inputs: .pgr files one by one, runs of frame files together, and a
@@ -240,7 +263,16 @@ enum Input {
 /// sorted by name.
 fn collect_inputs(inputs: &[PathBuf]) -> anyhow::Result<Vec<Input>> {
     let mut files = Vec::new();
+    let mut stores = Vec::new();
     for input in inputs {
+        let store_dir = [input.clone(), input.join("camera")]
+            .into_iter()
+            .find(|d| d.join(hal::record::frame_store::DATA_FILE).is_file());
+        if let Some(dir) = store_dir {
+            let size = recorded_plane_size(&dir)?;
+            stores.push(Input::FrameStore(dir, size));
+            continue;
+        }
         if input.is_dir() {
             let mut found = Vec::new();
             for dir in [input.clone(), input.join("camera")] {
@@ -264,7 +296,7 @@ fn collect_inputs(inputs: &[PathBuf]) -> anyhow::Result<Vec<Input>> {
             }
             if found.is_empty() {
                 bail!(
-                    "{}: no .pgr streams or .raw frame files in this run directory (or its camera/ subdirectory)",
+                    "{}: no frame store, .pgr streams or .raw frame files in this run directory (or its camera/ subdirectory)",
                     input.display()
                 );
             }
@@ -290,6 +322,7 @@ fn collect_inputs(inputs: &[PathBuf]) -> anyhow::Result<Vec<Input>> {
             out.push(Input::FrameFiles(vec![f]));
         }
     }
+    out.extend(stores);
     Ok(out)
 }
 
@@ -394,6 +427,29 @@ fn extract(
     writeln!(ex.csv, "frame,sensor,t_host_s,t_camera_s,sequence").context("writing frames.csv")?;
     for rec in &recordings {
         match rec {
+            Input::FrameStore(dir, plane_size) => {
+                let mut source = FrameStoreSource::open(dir)
+                    .with_context(|| format!("opening the frame store in {}", dir.display()))?;
+                log::info!("{}: {} frames", dir.display(), source.store().len());
+                // A reduced-resolution simulated run: decode with the planes it recorded.
+                let saved = ex.decoder.params().plane_size;
+                if plane_size.is_some() {
+                    ex.decoder = Decoder::new(DecodeParams {
+                        plane_size: *plane_size,
+                        ..*ex.decoder.params()
+                    })?;
+                }
+                ex.drain(&mut source, dir)?;
+                if plane_size.is_some() {
+                    ex.decoder = Decoder::new(DecodeParams {
+                        plane_size: saved,
+                        ..*ex.decoder.params()
+                    })?;
+                }
+                for _ in 0..source.damaged() {
+                    ex.errors.record(ErrorKind::Truncated);
+                }
+            }
             Input::Pgr(path) => {
                 let mut source = PgrSource::open(path)?;
                 let h = source.reader().header();

@@ -36,6 +36,8 @@ struct BakedTexture {
     texels_per_m: f64,
     /// Stripe width or brick course height, metres.
     scale_m: f64,
+    /// Its reciprocal (a multiply per pixel instead of a divide).
+    inv_scale: f64,
     /// Mean albedo times tint, per channel.
     colour: Rgb,
     /// Multiplicative noise around 1.0, `TILE * TILE`.
@@ -76,6 +78,7 @@ impl BakedTexture {
             kind,
             texels_per_m: (TILE / FEATURES) as f64 / scale_m,
             scale_m,
+            inv_scale: 1.0 / scale_m,
             colour: [
                 (reflectivity * tint[0]) as f32,
                 (reflectivity * tint[1]) as f32,
@@ -92,19 +95,19 @@ impl BakedTexture {
         let pattern = match self.kind {
             TextureKind::Plain | TextureKind::Noise => 1.0,
             TextureKind::Stripes => {
-                if floor_i64(s / self.scale_m) & 1 == 0 {
+                if floor_i64(s * self.inv_scale) & 1 == 0 {
                     1.15
                 } else {
                     0.8
                 }
             }
             TextureKind::Bricks => {
-                let course_i = floor_i64(t / self.scale_m);
-                let course = course_i as f64;
+                let course_f = t * self.inv_scale;
+                let course_i = floor_i64(course_f);
                 let shift = if course_i & 1 == 0 { 0.0 } else { self.scale_m };
-                let along = (s + shift) / (2.0 * self.scale_m);
+                let along = (s + shift) * 0.5 * self.inv_scale;
                 let along_i = floor_i64(along);
-                let (fs, ft) = (along - along_i as f64, t / self.scale_m - course);
+                let (fs, ft) = (along - along_i as f64, course_f - course_i as f64);
                 // Mortar joints: 8 % of a brick length, 15 % of a course height.
                 if !(0.04..=0.96).contains(&fs) || !(0.075..=0.925).contains(&ft) {
                     0.55

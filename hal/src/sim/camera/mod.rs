@@ -5,10 +5,12 @@
 //! - [`appearance`]: textures, markers (OpenCV's real 6x6_250 bits) and posters on surfaces.
 //! - [`render`]: one sensor's image, straight into its Bayer planes.
 //! - [`clock`]: frame times, cycle-time stamps, sequence ids, arrival times.
+//! - [`jpeg`]: grayscale JPEG planes through libjpeg-turbo.
 //! - [`simulator`]: the whole head as a [`crate::source::CameraSource`].
 
 pub mod appearance;
 pub mod clock;
+pub mod jpeg;
 pub mod lens;
 pub mod render;
 pub mod simulator;

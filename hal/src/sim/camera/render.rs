@@ -470,7 +470,8 @@ impl Pixel<'_> {
         let Some(s) = self.scene.caster.segment(c.seg) else {
             return 0.0;
         };
-        let len = s.e[0].hypot(s.e[1]);
+        // sqrt is one instruction; hypot is a libm call, and this runs per wall pixel.
+        let len = (s.e[0] * s.e[0] + s.e[1] * s.e[1]).sqrt();
         let cos = s.normal[0] * dir[0] + s.normal[1] * dir[1];
         // The face the ray sees has its outward normal against the ray.
         let face = if cos > 0.0 {

@@ -18,6 +18,7 @@ use super::super::trajectory::{Pose2, Trajectory};
 use super::super::world::World;
 use super::appearance::Appearance;
 use super::clock::{CameraClock, CameraClockConfig};
+use super::jpeg::{GrayJpegEncoder, JpegError};
 #[cfg(test)]
 use super::lens::Lens;
 use super::render::{BayerCells, Exposure, Scene, SensorModel, SensorView, ViewScratch, RGGB};
@@ -103,26 +104,27 @@ pub struct FrameTruth {
     pub len: usize,
 }
 
-/// Per-sensor working buffers, reused frame after frame.
-#[derive(Debug, Default)]
+/// Per-sensor working buffers, reused frame after frame, and the sensor's JPEG compressor
+/// (each worker thread encodes with the compressors of its own sensors).
 struct SensorWork {
     scratch: ViewScratch,
     planes: [Vec<u8>; PLANES],
     jpegs: [Vec<u8>; PLANES],
+    encoder: GrayJpegEncoder,
 }
 
 /// Why a frame could not be made.
 #[derive(Debug, thiserror::Error)]
 pub enum CameraSimError {
     /// The JPEG encoder refused a plane.
-    #[error("JPEG encoding of sensor s{sensor} plane {plane}: {message}")]
+    #[error("JPEG encoding of sensor s{sensor} plane {plane}: {source}")]
     Jpeg {
         /// Sensor.
         sensor: usize,
         /// Plane.
         plane: usize,
-        /// The encoder's message.
-        message: String,
+        /// The encoder's error.
+        source: JpegError,
     },
     /// The frame layout could not be emitted.
     #[error("emitting the frame: {0}")]
@@ -193,7 +195,20 @@ impl CameraSimulator {
         Ok(CameraSimulator {
             scene,
             views,
-            work: (0..SENSORS).map(|_| SensorWork::default()).collect(),
+            work: (0..SENSORS)
+                .map(|sensor| {
+                    Ok(SensorWork {
+                        scratch: ViewScratch::default(),
+                        planes: Default::default(),
+                        jpegs: Default::default(),
+                        encoder: GrayJpegEncoder::new().map_err(|source| CameraSimError::Jpeg {
+                            sensor,
+                            plane: 0,
+                            source,
+                        })?,
+                    })
+                })
+                .collect::<Result<_, CameraSimError>>()?,
             head,
             end_frame: clock.frames_before(end),
             trajectory,
@@ -319,21 +334,16 @@ impl CameraSimulator {
                                 &mut work.planes,
                             );
                             let (pw, ph) = view.plane_size();
+                            let encoder = &mut work.encoder;
                             for (plane, (raw, jpeg)) in
                                 work.planes.iter().zip(work.jpegs.iter_mut()).enumerate()
                             {
-                                jpeg.clear();
-                                jpeg_encoder::Encoder::new(&mut *jpeg, quality)
-                                    .encode(
-                                        raw,
-                                        pw as u16,
-                                        ph as u16,
-                                        jpeg_encoder::ColorType::Luma,
-                                    )
-                                    .map_err(|e| CameraSimError::Jpeg {
+                                encoder
+                                    .encode(raw, pw, ph, quality, jpeg)
+                                    .map_err(|source| CameraSimError::Jpeg {
                                         sensor,
                                         plane,
-                                        message: e.to_string(),
+                                        source,
                                     })?;
                             }
                         }
