@@ -291,6 +291,8 @@ pub struct Appearance {
     /// `decals[decal_start[s]..decal_start[s + 1]]` lie on segment s.
     decal_start: Vec<u32>,
     decals: Vec<Decal>,
+    /// Per segment: the heights its decals span (empty range for none).
+    decal_z_range: Vec<[f64; 2]>,
     posters: Vec<PosterArt>,
 }
 
@@ -394,6 +396,12 @@ impl Appearance {
         for i in 0..segments.len() {
             decal_start[i + 1] += decal_start[i];
         }
+        let mut decal_z_range = vec![[f64::INFINITY, f64::NEG_INFINITY]; segments.len()];
+        for (seg, d) in &placed {
+            let r = &mut decal_z_range[*seg];
+            r[0] = r[0].min(d.z_m - d.half_h_m);
+            r[1] = r[1].max(d.z_m + d.half_h_m);
+        }
         Appearance {
             floor: index_of(world.floor_texture),
             ceiling: index_of(world.ceiling_texture),
@@ -403,6 +411,7 @@ impl Appearance {
             segment_u0,
             decal_start,
             decals: placed.into_iter().map(|(_, d)| d).collect(),
+            decal_z_range,
             posters,
         }
     }
@@ -412,6 +421,14 @@ impl Appearance {
     pub fn has_decals(&self, seg: u32) -> bool {
         let s = seg as usize;
         self.decal_start[s] != self.decal_start[s + 1]
+    }
+
+    /// False when no decal of segment `seg` reaches height `z_m` (most wall pixels: one
+    /// compare instead of a walk over the segment's decals).
+    #[inline]
+    pub fn may_have_decal(&self, seg: u32, z_m: f64) -> bool {
+        let [lo, hi] = self.decal_z_range[seg as usize];
+        z_m >= lo && z_m <= hi
     }
 
     /// Texture id lookup (for tests and tools).

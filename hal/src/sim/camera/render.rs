@@ -275,7 +275,9 @@ impl SensorView {
             if pr >= ph {
                 break;
             }
-            let noise_row = mix64(noise_seed ^ ((row as u64) << 32));
+            // Per-pixel noise from a xorshift stream seeded per row: reproducible and a few
+            // cycles a pixel (a full hash per pixel cost ~5 % of the frame).
+            let mut noise_state = mix64(noise_seed ^ ((row as u64) << 32)) | 1;
             for col in 0..(pw * 2) {
                 let i = row * w + col;
                 let ch = bayer[row % 2][col % 2];
@@ -289,7 +291,10 @@ impl SensorView {
                     ctx.radiance(self, dir, candidates, row, col, ch)
                 };
                 let n = if exposure.noise_dn > 0.0 {
-                    let bits = mix64(noise_row ^ col as u64);
+                    noise_state ^= noise_state << 13;
+                    noise_state ^= noise_state >> 7;
+                    noise_state ^= noise_state << 17;
+                    let bits = noise_state;
                     ((bits >> 40) as f32 / (1u64 << 24) as f32 - 0.5) * exposure.noise_dn
                 } else {
                     0.0
@@ -482,7 +487,7 @@ impl Pixel<'_> {
         let u_m = c.u * len;
         let z = self.centre[2] + c.t * dir[2];
         let light = self.light(cos);
-        if !app.has_decals(c.seg) {
+        if !app.may_have_decal(c.seg, z) {
             return app.wall(c.seg, u_m, z, ch) * light;
         }
         let Some(centre_albedo) = app.decal(c.seg, u_m, z, face, ch) else {
