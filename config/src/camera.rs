@@ -518,6 +518,11 @@ pub struct CameraConfig {
     /// index of the JPEG offset table): the open sources disagree on which physical sensor is
     /// "0", so the mapping is configuration.
     pub sensor_buffer_index: [u8; 6],
+    /// Image width each sensor is rendered at when `backend = "simulator"`, pixels (the
+    /// intrinsics are scaled to it): a small size keeps a simulated camera real-time.
+    pub sim_width: u32,
+    /// Image height each sensor is rendered at when `backend = "simulator"`, pixels.
+    pub sim_height: u32,
     /// Per-sensor intrinsics and extrinsics.
     pub sensors: SensorsConfig,
 }
@@ -534,6 +539,8 @@ impl Default for CameraConfig {
             dma_buffers: 8,
             bayer_order: BayerOrder::Rggb,
             sensor_buffer_index: [0, 1, 2, 3, 4, 5],
+            sim_width: 1616,
+            sim_height: 1232,
             sensors: SensorsConfig::default(),
         }
     }
@@ -587,6 +594,21 @@ impl CameraConfig {
                 "needs camera.replay_path (the recording to replay)",
                 &[],
             );
+        }
+        // The simulator's Bayer mosaic is built from 2x2 cells: sizes must be even.
+        for (key, v) in [
+            ("camera.sim_width", self.sim_width),
+            ("camera.sim_height", self.sim_height),
+        ] {
+            c.range(key, v, 2, 8192);
+            if v % 2 != 0 && (2..=8192).contains(&v) {
+                c.invalid(
+                    key,
+                    v,
+                    "must be even (the Bayer mosaic is made of 2x2 cells)",
+                    &[],
+                );
+            }
         }
         for (id, s) in self.sensors.iter() {
             s.check(c, id);

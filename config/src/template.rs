@@ -185,6 +185,16 @@ pub(crate) fn default_toml() -> String {
         &c.sensor_buffer_index,
         "Entry k = position of sensor sk's images in the camera frame buffer (a permutation of 0..5).",
     );
+    t.key(
+        "sim_width",
+        &c.sim_width,
+        "Sensor image width rendered when backend = \"simulator\", pixels, even, 2..=8192.",
+    );
+    t.key(
+        "sim_height",
+        &c.sim_height,
+        "Sensor image height rendered when backend = \"simulator\", pixels, even, 2..=8192.",
+    );
 
     t.out.push('\n');
     t.comment(

@@ -939,3 +939,15 @@ control_socket = "/run/cart7/control.sock"
     assert_eq!(Config::default().recording.fsync_interval_ms, 1000);
     assert_eq!(Config::default().ipc.service_prefix, "truthcart");
 }
+
+#[test]
+fn camera_sim_resolution() {
+    let c = parse("[camera]\nbackend = \"simulator\"\nsim_width = 64\nsim_height = 48\n").unwrap();
+    assert_eq!((c.camera.sim_width, c.camera.sim_height), (64, 48));
+    let d = Config::default();
+    assert_eq!((d.camera.sim_width, d.camera.sim_height), (1616, 1232));
+    let e = one_error("[camera]\nsim_width = 63\n");
+    assert!(e.contains("camera.sim_width = 63: must be even"), "{e}");
+    let e = one_error("[camera]\nsim_height = 0\n");
+    assert!(e.contains("camera.sim_height = 0"), "{e}");
+}

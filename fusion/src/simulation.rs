@@ -1,36 +1,12 @@
 //! The cart configuration, as the simulator's sensor models: the glue between the config
 //! crate's camera section and `hal::sim::camera`, which knows nothing of configuration.
 
-use config::camera::{BayerOrder, CameraConfig, SensorId};
-use hal::ladybug::SENSORS;
-use hal::sim::camera::{BayerCells, HeadModel, Lens, SensorModel};
+use config::camera::{CameraConfig, SensorId};
+use hal::sim::camera::Lens;
 
-/// The six sensors of `camera` imaged at `width` x `height` (each sensor's intrinsics are
-/// scaled from its own calibrated size), with the configured buffer order and Bayer layout.
-pub fn head_model(camera: &CameraConfig, width: u32, height: u32) -> HeadModel {
-    let sensors: [SensorModel; SENSORS] = SensorId::ALL.map(|id| {
-        let s = camera.sensors.get(id);
-        let calibrated = Lens {
-            width: s.width,
-            height: s.height,
-            fx: s.fx,
-            fy: s.fy,
-            cx: s.cx,
-            cy: s.cy,
-            distortion: s.distortion(),
-        };
-        SensorModel {
-            lens: calibrated.scaled_to(width, height),
-            r_p_s: s.r_p_s(),
-            t_p_s: s.t_p_s(),
-        }
-    });
-    HeadModel {
-        sensors,
-        buffer_index: camera.sensor_buffer_index,
-        bayer: bayer_cells(camera.bayer_order),
-    }
-}
+/// The head models come from the acquisition crate, whose simulator camera backend renders
+/// through the same glue.
+pub use acquire::camera::sim_head::{bayer_cells, head_model};
 
 /// Rescales every sensor's intrinsics in `camera` to images of `width` x `height` (what a
 /// simulated run at a reduced resolution records in its run.toml, so that the recording
@@ -50,16 +26,6 @@ pub fn scale_camera(camera: &mut CameraConfig, width: u32, height: u32) {
         .scaled_to(width, height);
         (s.width, s.height, s.fx, s.fy, s.cx, s.cy) =
             (lens.width, lens.height, lens.fx, lens.fy, lens.cx, lens.cy);
-    }
-}
-
-/// The colour (0 red, 1 green, 2 blue) at each cell of a 2x2 block of the mosaic.
-pub fn bayer_cells(order: BayerOrder) -> BayerCells {
-    match order {
-        BayerOrder::Rggb => [[0, 1], [1, 2]],
-        BayerOrder::Grbg => [[1, 0], [2, 1]],
-        BayerOrder::Gbrg => [[1, 2], [0, 1]],
-        BayerOrder::Bggr => [[2, 1], [1, 0]],
     }
 }
 

@@ -1,10 +1,14 @@
 //! Command-line front end: argument parsing and dispatch to the library crates.
 
+pub mod acquire;
 pub mod camera;
 pub mod config;
+pub mod control;
 pub mod lidar;
 pub mod markers;
+pub mod odometry;
 pub mod sim;
+pub mod solve;
 
 use std::process::ExitCode;
 
@@ -20,6 +24,16 @@ pub struct Cli {
 
 #[derive(Debug, Subcommand)]
 pub enum Command {
+    /// The on-cart acquisition daemon (foreground; what systemd starts).
+    Acquire(acquire::AcquireArgs),
+    /// Repair a run directory left by a crash (torn pcap tail, frame store, events log).
+    Recover(acquire::RecoverArgs),
+    /// Begin a recording run in the running daemon.
+    Start(control::ControlArgs),
+    /// End the daemon's recording run (flush, sync, close).
+    Stop(control::ControlArgs),
+    /// The running daemon's state per sensor (--json: the stable format).
+    Status(control::ControlArgs),
     /// The Ladybug3 on the IEEE-1394 bus, and images out of its recordings.
     Camera {
         #[command(subcommand)]
@@ -40,11 +54,15 @@ pub enum Command {
         #[command(subcommand)]
         cmd: markers::MarkersCommand,
     },
+    /// LIDAR odometry over a capture: one pose per scan (TUM), between factors, degeneracy.
+    Odometry(odometry::OdometryArgs),
     /// The simulator: a synthetic building, a cart run and its sensors' recordings.
     Sim {
         #[command(subcommand)]
         cmd: sim::SimCommand,
     },
+    /// Optimize a factor-graph file (g2o, GTSAM dataset, truthcart) and report its error.
+    Solve(solve::SolveArgs),
 }
 
 /// Logs go to stderr through `env_logger` (RUST_LOG, default `info`); under systemd stderr is
@@ -60,10 +78,17 @@ pub fn init_logging() {
 
 pub fn run(cli: Cli) -> anyhow::Result<ExitCode> {
     match cli.command {
+        Command::Acquire(args) => acquire::run(args),
+        Command::Recover(args) => acquire::recover(args),
+        Command::Start(args) => control::run(::acquire::control::Request::Start, args),
+        Command::Stop(args) => control::run(::acquire::control::Request::Stop, args),
+        Command::Status(args) => control::run(::acquire::control::Request::Status, args),
         Command::Camera { cmd } => camera::run(cmd),
         Command::Config { cmd } => config::run(cmd),
         Command::Lidar { cmd } => lidar::run(cmd),
         Command::Markers { cmd } => markers::run(cmd),
+        Command::Odometry(args) => odometry::run(args),
         Command::Sim { cmd } => sim::run(cmd),
+        Command::Solve(args) => solve::run(args),
     }
 }

@@ -309,19 +309,20 @@ impl CameraSimulator {
             n => n,
         }
         .clamp(1, SENSORS);
-        let per_thread = SENSORS.div_ceil(threads);
         let (scene, views, head, z) = (&self.scene, &self.views, &self.head, self.platform_z_m);
         let quality = self.config.jpeg_quality.clamp(1, 100);
         let seed = mix64(self.config.seed ^ mix64(k));
+        // Sensors are handed out one at a time (the sensors' costs differ with what they see,
+        // so a fixed split leaves one worker idle at the end of every frame).
+        let queue = std::sync::Mutex::new(self.work.iter_mut().enumerate().collect::<Vec<_>>());
         let results: Vec<Result<(), CameraSimError>> = std::thread::scope(|scope| {
-            let handles: Vec<_> = self
-                .work
-                .chunks_mut(per_thread)
-                .enumerate()
-                .map(|(chunk, works)| {
+            let handles: Vec<_> = (0..threads)
+                .map(|_| {
+                    let queue = &queue;
                     scope.spawn(move || {
-                        for (j, work) in works.iter_mut().enumerate() {
-                            let sensor = chunk * per_thread + j;
+                        loop {
+                            let next = queue.lock().unwrap_or_else(|p| p.into_inner()).pop();
+                            let Some((sensor, work)) = next else { break };
                             let view = &views[sensor];
                             view.render(
                                 scene,

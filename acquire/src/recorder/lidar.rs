@@ -1,0 +1,370 @@
+//! The LIDAR writer thread: drains the receive path's ring all the time, and while a run is
+//! recording writes every datagram into the run's lidar.pcap.
+//!
+//! The ring is drained whether or not a run records, so the receive thread never drops for a
+//! full ring between runs. Each datagram is written raw, malformed ones included (nothing
+//! the sensor sent is thrown away), with its kernel receive stamp (CLOCK_REALTIME, which is
+//! what pcap readers expect) and its real source address and port; the destination is the
+//! socket's port on the broadcast address the Velodyne sends to (the socket is bound to
+//! 0.0.0.0, so the datagram's own destination address is not known).
+//!
+//! The recording half is the seam where publishing will go: the same loop is where each
+//! packet batch will be loaned into the iceoryx2 LIDAR service (see [`LidarWriter`]).
+
+use std::net::{Ipv4Addr, SocketAddrV4};
+use std::path::PathBuf;
+use std::sync::atomic::{AtomicBool, AtomicU64, Ordering};
+use std::sync::Arc;
+use std::thread::JoinHandle;
+use std::time::{Duration, Instant};
+
+use crossbeam_channel::{Receiver, Sender};
+use hal::pcap::{PcapWriteError, PcapWriter};
+use serde::{Deserialize, Serialize};
+use serde_json::json;
+
+use super::{pcap_tail, ActiveRun};
+use crate::lidar::{PacketConsumer, PacketSlot};
+
+/// Longest the thread waits for a datagram before looking at its commands again.
+const IDLE_WAIT: Duration = Duration::from_millis(50);
+/// Datagrams handled between looks at the commands when the ring is busy.
+const BURST: usize = 1024;
+
+/// True when a pcap write failed because the file system is full (ENOSPC) or over quota.
+pub fn is_storage_full(e: &PcapWriteError) -> bool {
+    match e {
+        PcapWriteError::Write { source, .. }
+        | PcapWriteError::Flush { source, .. }
+        | PcapWriteError::Sync { source, .. }
+        | PcapWriteError::Create { source, .. } => matches!(
+            source.kind(),
+            std::io::ErrorKind::StorageFull | std::io::ErrorKind::QuotaExceeded
+        ),
+        _ => false,
+    }
+}
+
+/// How the LIDAR half of a run ended.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default, Serialize, Deserialize)]
+pub struct LidarStopReport {
+    /// Datagrams written to lidar.pcap.
+    pub packets: u64,
+    /// Bytes of lidar.pcap, header included.
+    pub bytes: u64,
+    /// The file had to be closed early (write error or full disk) and was cut back to its
+    /// last whole record.
+    pub failed: bool,
+}
+
+enum Command {
+    Start {
+        writer: PcapWriter,
+        path: PathBuf,
+        run: Arc<ActiveRun>,
+    },
+    Stop {
+        done: Sender<LidarStopReport>,
+    },
+}
+
+/// The running writer thread (owns the ring's consumer end).
+#[derive(Debug)]
+pub struct LidarWriter {
+    commands: Sender<Command>,
+    shutdown: Arc<AtomicBool>,
+    heartbeat: Arc<AtomicU64>,
+    handle: Option<JoinHandle<()>>,
+}
+
+impl LidarWriter {
+    /// Starts the thread on `consumer`; records are flushed and synced every `sync_interval`.
+    pub fn spawn(
+        consumer: PacketConsumer,
+        sync_interval: Duration,
+        local: SocketAddrV4,
+    ) -> std::io::Result<LidarWriter> {
+        let (commands, rx) = crossbeam_channel::unbounded();
+        let shutdown = Arc::new(AtomicBool::new(false));
+        let heartbeat = Arc::new(AtomicU64::new(0));
+        let dst_ip = if local.ip().is_unspecified() {
+            Ipv4Addr::BROADCAST
+        } else {
+            *local.ip()
+        };
+        let mut thread = Thread {
+            consumer,
+            commands: rx,
+            shutdown: shutdown.clone(),
+            heartbeat: heartbeat.clone(),
+            sync_interval,
+            dst: SocketAddrV4::new(dst_ip, local.port()),
+            recording: None,
+        };
+        let handle = std::thread::Builder::new()
+            .name("lidar-writer".to_owned())
+            .spawn(move || thread.run())?;
+        Ok(LidarWriter {
+            commands,
+            shutdown,
+            heartbeat,
+            handle: Some(handle),
+        })
+    }
+
+    /// Starts writing into `writer` (the run's lidar.pcap at `path`).
+    pub fn start(&self, writer: PcapWriter, path: PathBuf, run: Arc<ActiveRun>) -> bool {
+        self.commands
+            .send(Command::Start { writer, path, run })
+            .is_ok()
+    }
+
+    /// Stops writing: flushes, syncs and closes the file; waits up to `timeout`.
+    pub fn stop(&self, timeout: Duration) -> Option<LidarStopReport> {
+        let (done, report) = crossbeam_channel::bounded(1);
+        self.commands.send(Command::Stop { done }).ok()?;
+        report.recv_timeout(timeout).ok()
+    }
+
+    /// Laps of the thread's loop so far: it advances at least every 50 ms while the thread
+    /// is alive and not stuck (what the watchdog looks at).
+    pub fn heartbeat(&self) -> u64 {
+        self.heartbeat.load(Ordering::Relaxed)
+    }
+
+    /// True while the thread runs.
+    pub fn is_alive(&self) -> bool {
+        self.handle.as_ref().is_some_and(|h| !h.is_finished())
+    }
+}
+
+impl Drop for LidarWriter {
+    fn drop(&mut self) {
+        self.shutdown.store(true, Ordering::Release);
+        if let Some(handle) = self.handle.take() {
+            if handle.join().is_err() {
+                log::error!("lidar writer thread panicked");
+            }
+        }
+    }
+}
+
+struct Recording {
+    writer: PcapWriter,
+    path: PathBuf,
+    run: Arc<ActiveRun>,
+    next_sync: Instant,
+    last_sequence: Option<u64>,
+    last_kernel_drops: u64,
+    pending_ring_drops: u64,
+    pending_kernel_drops: u64,
+}
+
+struct Thread {
+    consumer: PacketConsumer,
+    commands: Receiver<Command>,
+    shutdown: Arc<AtomicBool>,
+    heartbeat: Arc<AtomicU64>,
+    sync_interval: Duration,
+    dst: SocketAddrV4,
+    recording: Option<Recording>,
+}
+
+impl Thread {
+    fn run(&mut self) {
+        loop {
+            self.heartbeat.fetch_add(1, Ordering::Relaxed);
+            while let Ok(command) = self.commands.try_recv() {
+                self.command(command);
+            }
+            if self.shutdown.load(Ordering::Acquire) {
+                // Whatever is queued is written before the file is closed.
+                self.drain(usize::MAX);
+                self.finish();
+                return;
+            }
+            if !self.consumer.is_receiving() && self.consumer.is_empty() {
+                std::thread::sleep(IDLE_WAIT);
+            }
+            self.drain(BURST);
+            self.sync_if_due();
+        }
+    }
+
+    fn command(&mut self, command: Command) {
+        match command {
+            Command::Start { writer, path, run } => {
+                if let Some(old) = self.recording.take() {
+                    log::error!("lidar writer: start while recording; closing the old run");
+                    self.close(old);
+                }
+                self.recording = Some(Recording {
+                    writer,
+                    path,
+                    run,
+                    next_sync: Instant::now() + self.sync_interval,
+                    last_sequence: None,
+                    last_kernel_drops: self.consumer.stats().kernel_drops(),
+                    pending_ring_drops: 0,
+                    pending_kernel_drops: 0,
+                });
+            }
+            Command::Stop { done } => {
+                // Datagrams received before the stop belong to the run.
+                self.drain(usize::MAX);
+                let report = self.finish();
+                let _ = done.send(report);
+            }
+        }
+    }
+
+    /// Takes up to `max` datagrams out of the ring (waiting up to [`IDLE_WAIT`] for the first).
+    fn drain(&mut self, max: usize) {
+        let mut handled = 0;
+        let wait = if max == usize::MAX {
+            Duration::ZERO
+        } else {
+            IDLE_WAIT
+        };
+        while handled < max {
+            let packet = if handled == 0 {
+                self.consumer.pop_timeout(wait)
+            } else {
+                self.consumer.pop()
+            };
+            let Some(packet) = packet else { break };
+            handled += 1;
+            if let Some(rec) = self.recording.as_mut() {
+                if let Err(e) = write(rec, packet.slot(), self.dst) {
+                    drop(packet);
+                    if let Some(rec) = self.recording.take() {
+                        fail(rec, e);
+                    }
+                }
+            }
+            // <- the seam: the iceoryx2 LIDAR packet service is fed here (loan, write the
+            //    slot's bytes and stamps, send), for every datagram whether recording or not.
+        }
+    }
+
+    fn sync_if_due(&mut self) {
+        let Some(rec) = self.recording.as_mut() else {
+            return;
+        };
+        if Instant::now() < rec.next_sync {
+            return;
+        }
+        rec.next_sync = Instant::now() + self.sync_interval;
+        log_drops(rec);
+        if let Err(e) = rec.writer.sync() {
+            if let Some(rec) = self.recording.take() {
+                fail(rec, e);
+            }
+        }
+    }
+
+    /// Ends the current recording, if any, cleanly.
+    fn finish(&mut self) -> LidarStopReport {
+        match self.recording.take() {
+            Some(rec) => self.close(rec),
+            None => LidarStopReport::default(),
+        }
+    }
+
+    fn close(&mut self, mut rec: Recording) -> LidarStopReport {
+        log_drops(&mut rec);
+        match rec.writer.sync() {
+            Ok(()) => {
+                publish(&rec);
+                LidarStopReport {
+                    packets: rec.writer.records(),
+                    bytes: rec.writer.bytes_written(),
+                    failed: false,
+                }
+            }
+            Err(e) => fail(rec, e),
+        }
+    }
+}
+
+fn write(rec: &mut Recording, slot: &PacketSlot, dst: SocketAddrV4) -> Result<(), PcapWriteError> {
+    if let Some(last) = rec.last_sequence {
+        rec.pending_ring_drops += slot.sequence().saturating_sub(last + 1);
+    }
+    rec.last_sequence = Some(slot.sequence());
+    if slot.kernel_drops() > rec.last_kernel_drops {
+        rec.pending_kernel_drops += slot.kernel_drops() - rec.last_kernel_drops;
+        rec.last_kernel_drops = slot.kernel_drops();
+    }
+    // The kernel's receive stamp on the run's one timeline (monotonic + the offset sampled at
+    // start): equal to the raw CLOCK_REALTIME stamp unless the wall clock was stepped.
+    rec.writer.write_datagram(
+        rec.run.recorded_ns(slot.t_host_ns()),
+        slot.source(),
+        dst,
+        slot.payload(),
+    )?;
+    publish(rec);
+    Ok(())
+}
+
+fn publish(rec: &Recording) {
+    rec.run
+        .lidar_packets
+        .store(rec.writer.records(), Ordering::Relaxed);
+    rec.run
+        .lidar_bytes
+        .store(rec.writer.bytes_written(), Ordering::Relaxed);
+}
+
+/// One `lidar_drops` event for the drops seen since the last one (at most one a second).
+fn log_drops(rec: &mut Recording) {
+    if rec.pending_kernel_drops == 0 && rec.pending_ring_drops == 0 {
+        return;
+    }
+    let _ = rec.run.events.log(
+        "lidar_drops",
+        json!({
+            "kernel": rec.pending_kernel_drops,
+            "ring": rec.pending_ring_drops,
+            "after_packet": rec.writer.records(),
+        }),
+    );
+    rec.pending_kernel_drops = 0;
+    rec.pending_ring_drops = 0;
+}
+
+/// A write failed: log it, close the file, cut it back to its last whole record and mark the
+/// run failed (the daemon then stops the rest of the run).
+fn fail(rec: Recording, error: PcapWriteError) -> LidarStopReport {
+    let full = is_storage_full(&error);
+    let kind = if full { "disk_full" } else { "write_error" };
+    log::error!("lidar recording stopped: {error}");
+    let _ = rec
+        .run
+        .events
+        .log(kind, json!({"stream": "lidar", "error": error.to_string()}));
+    let Recording {
+        writer, path, run, ..
+    } = rec;
+    // Dropping flushes what it can; the cut below removes any torn record it leaves.
+    drop(writer);
+    let (packets, bytes) = match pcap_tail::repair(&path) {
+        Ok(r) => (r.records, r.bytes_kept),
+        Err(e) => {
+            log::error!("cannot cut {} back to whole records: {e}", path.display());
+            (0, 0)
+        }
+    };
+    run.lidar_packets.store(packets, Ordering::Relaxed);
+    run.lidar_bytes.store(bytes, Ordering::Relaxed);
+    run.fail(format!(
+        "{}: lidar: {error}",
+        if full { "disk full" } else { "write error" }
+    ));
+    LidarStopReport {
+        packets,
+        bytes,
+        failed: true,
+    }
+}
