@@ -2,11 +2,10 @@
 //! crate's camera section and `hal::sim::camera`, which knows nothing of configuration.
 
 use config::camera::{CameraConfig, SensorId};
-use hal::sim::camera::Lens;
 
 /// The head models come from the acquisition crate, whose simulator camera backend renders
 /// through the same glue.
-pub use acquire::camera::sim_head::{bayer_cells, head_model};
+pub use acquire::camera::sim_head::{bayer_cells, head_model, lens_of};
 
 /// Rescales every sensor's intrinsics in `camera` to images of `width` x `height` (what a
 /// simulated run at a reduced resolution records in its run.toml, so that the recording
@@ -14,16 +13,7 @@ pub use acquire::camera::sim_head::{bayer_cells, head_model};
 pub fn scale_camera(camera: &mut CameraConfig, width: u32, height: u32) {
     for id in SensorId::ALL {
         let s = camera.sensors.get_mut(id);
-        let lens = Lens {
-            width: s.width,
-            height: s.height,
-            fx: s.fx,
-            fy: s.fy,
-            cx: s.cx,
-            cy: s.cy,
-            distortion: s.distortion(),
-        }
-        .scaled_to(width, height);
+        let lens = lens_of(s).scaled_to(width, height);
         (s.width, s.height, s.fx, s.fy, s.cx, s.cy) =
             (lens.width, lens.height, lens.fx, lens.fy, lens.cx, lens.cy);
     }

@@ -8,27 +8,32 @@
 
 use std::time::Instant;
 
-use config::camera::{BayerOrder, CameraConfig, SensorId};
+use config::camera::{BayerOrder, CameraConfig, SensorConfig, SensorId};
 use hal::ladybug::SENSORS;
 use hal::sim::camera::{
     BayerCells, CameraSimConfig, CameraSimError, CameraSimulator, HeadModel, Lens, SensorModel,
 };
 use hal::sim::{PacedCamera, SimRunConfig, StreamClock, Trajectory, World};
 
+/// A sensor's calibrated lens (at the image size its intrinsics are for).
+pub fn lens_of(s: &SensorConfig) -> Lens {
+    Lens {
+        width: s.width,
+        height: s.height,
+        fx: s.fx,
+        fy: s.fy,
+        cx: s.cx,
+        cy: s.cy,
+        distortion: s.distortion(),
+    }
+}
+
 /// The six sensors of `camera` imaged at `width` x `height` (each sensor's intrinsics scaled
 /// from its own calibrated size), with the configured buffer order and Bayer layout.
 pub fn head_model(camera: &CameraConfig, width: u32, height: u32) -> HeadModel {
     let sensors: [SensorModel; SENSORS] = SensorId::ALL.map(|id| {
         let s = camera.sensors.get(id);
-        let calibrated = Lens {
-            width: s.width,
-            height: s.height,
-            fx: s.fx,
-            fy: s.fy,
-            cx: s.cx,
-            cy: s.cy,
-            distortion: s.distortion(),
-        };
+        let calibrated = lens_of(s);
         SensorModel {
             lens: calibrated.scaled_to(width, height),
             r_p_s: s.r_p_s(),
