@@ -82,74 +82,90 @@ pub mod marker_range {
         }
     }
 
-    /// Renders sensor `sensor` of `camera` at `width` x `height`, its optical centre
-    /// `distance_m` in front of marker `id` (side `side_m`) and its axis on the marker's
-    /// centre, and returns the colour image (BGR) the camera would deliver (the Bayer mosaic
-    /// demosaiced as the fusion decoder does).
-    #[allow(clippy::too_many_arguments)]
-    pub fn render(
-        camera: &CameraConfig,
-        sensor: SensorId,
-        width: u32,
-        height: u32,
-        id: u32,
-        side_m: f64,
-        distance_m: f64,
-        noise_seed: u64,
-    ) -> anyhow::Result<Mat> {
-        let head = head_model(camera, width, height);
-        let model = head.sensors[sensor.index()];
-        let axis = [model.r_p_s[0][2], model.r_p_s[1][2]];
-        // Platform yaw that turns the sensor's axis to -y (towards the wall).
-        let yaw = -std::f64::consts::FRAC_PI_2 - axis[1].atan2(axis[0]);
-        let (s, c) = yaw.sin_cos();
-        let t = model.t_p_s;
-        let pose = Pose2 {
-            x_m: -(c * t[0] - s * t[1]),
-            y_m: distance_m - (s * t[0] + c * t[1]),
-            yaw_rad: yaw,
-        };
-        let world = stand(id, side_m, PLATFORM_HEIGHT_M + t[2]);
-        let caster = RayCaster::new(&world);
-        let appearance = Appearance::new(&world, &caster);
-        let scene = Scene {
-            caster,
-            appearance,
-            floor_z_m: world.floor_z_m,
-            ceiling_z_m: world.ceiling_z_m,
-        };
-        let view = SensorView::new(model);
-        let mut planes: [Vec<u8>; 4] = Default::default();
-        view.render(
-            &scene,
-            pose,
-            PLATFORM_HEIGHT_M,
-            head.bayer,
-            &Exposure::default(),
-            noise_seed,
-            &mut ViewScratch::default(),
-            &mut planes,
-        );
-        let (pw, ph) = view.plane_size();
-        let mats: Vec<Mat> = planes
-            .iter()
-            .map(|p| {
-                let m = Mat::from_slice(p)?.reshape(1, ph as i32)?.try_clone()?;
-                debug_assert_eq!(m.typ(), CV_8UC1);
-                debug_assert_eq!(m.cols() as usize, pw);
-                Ok(m)
-            })
-            .collect::<opencv::Result<_>>()
-            .context("plane to Mat")?;
-        let planes: [Mat; 4] = mats
-            .try_into()
-            .map_err(|_| anyhow::anyhow!("four planes expected"))?;
-        let mut mosaic = Mat::default();
-        interleave_planes(&planes, &mut mosaic)?;
-        let pattern = bayer_pattern(head.bayer);
-        let mut bgr = Mat::default();
-        imgproc::cvt_color(&mosaic, &mut bgr, pattern.to_bgr_code(), 0).context("demosaic")?;
-        Ok(bgr)
+    /// One sensor set up for the experiment: its per-pixel rays are computed once and serve
+    /// every distance and marker size.
+    pub struct RangeCamera {
+        view: SensorView,
+        bayer: hal::sim::camera::BayerCells,
+    }
+
+    impl RangeCamera {
+        /// Sensor `sensor` of `camera` imaged at `width` x `height`.
+        pub fn new(camera: &CameraConfig, sensor: SensorId, width: u32, height: u32) -> Self {
+            let head = head_model(camera, width, height);
+            RangeCamera {
+                view: SensorView::new(head.sensors[sensor.index()]),
+                bayer: head.bayer,
+            }
+        }
+
+        /// The colour image (BGR) the camera delivers with its optical centre `distance_m`
+        /// in front of marker `id` (side `side_m`) and its axis on the marker's centre (the
+        /// Bayer mosaic demosaiced as the fusion decoder does).
+        pub fn render(
+            &self,
+            id: u32,
+            side_m: f64,
+            distance_m: f64,
+            noise_seed: u64,
+        ) -> anyhow::Result<Mat> {
+            let model = self.view.model();
+            let axis = [model.r_p_s[0][2], model.r_p_s[1][2]];
+            // Platform yaw that turns the sensor's axis to -y (towards the wall).
+            let yaw = -std::f64::consts::FRAC_PI_2 - axis[1].atan2(axis[0]);
+            let (s, c) = yaw.sin_cos();
+            let t = model.t_p_s;
+            let pose = Pose2 {
+                x_m: -(c * t[0] - s * t[1]),
+                y_m: distance_m - (s * t[0] + c * t[1]),
+                yaw_rad: yaw,
+            };
+            let world = stand(id, side_m, PLATFORM_HEIGHT_M + t[2]);
+            let caster = RayCaster::new(&world);
+            let appearance = Appearance::new(&world, &caster);
+            let scene = Scene {
+                caster,
+                appearance,
+                floor_z_m: world.floor_z_m,
+                ceiling_z_m: world.ceiling_z_m,
+            };
+            let mut planes: [Vec<u8>; 4] = Default::default();
+            self.view.render(
+                &scene,
+                pose,
+                PLATFORM_HEIGHT_M,
+                self.bayer,
+                &Exposure::default(),
+                noise_seed,
+                &mut ViewScratch::default(),
+                &mut planes,
+            );
+            let (pw, ph) = self.view.plane_size();
+            let mats: Vec<Mat> = planes
+                .iter()
+                .map(|p| {
+                    let m = Mat::from_slice(p)?.reshape(1, ph as i32)?.try_clone()?;
+                    debug_assert_eq!(m.typ(), CV_8UC1);
+                    debug_assert_eq!(m.cols() as usize, pw);
+                    Ok(m)
+                })
+                .collect::<opencv::Result<_>>()
+                .context("plane to Mat")?;
+            let planes: [Mat; 4] = mats
+                .try_into()
+                .map_err(|_| anyhow::anyhow!("four planes expected"))?;
+            let mut mosaic = Mat::default();
+            interleave_planes(&planes, &mut mosaic)?;
+            let mut bgr = Mat::default();
+            imgproc::cvt_color(
+                &mosaic,
+                &mut bgr,
+                bayer_pattern(self.bayer).to_bgr_code(),
+                0,
+            )
+            .context("demosaic")?;
+            Ok(bgr)
+        }
     }
 
     fn bayer_pattern(cells: hal::sim::camera::BayerCells) -> BayerPattern {

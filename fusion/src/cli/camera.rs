@@ -432,20 +432,13 @@ fn extract(
                     .with_context(|| format!("opening the frame store in {}", dir.display()))?;
                 log::info!("{}: {} frames", dir.display(), source.store().len());
                 // A reduced-resolution simulated run: decode with the planes it recorded.
-                let saved = ex.decoder.params().plane_size;
-                if plane_size.is_some() {
-                    ex.decoder = Decoder::new(DecodeParams {
-                        plane_size: *plane_size,
-                        ..*ex.decoder.params()
-                    })?;
-                }
+                let store_decoder = Decoder::new(DecodeParams {
+                    plane_size: *plane_size,
+                    ..*ex.decoder.params()
+                })?;
+                let decoder = std::mem::replace(&mut ex.decoder, store_decoder);
                 ex.drain(&mut source, dir)?;
-                if plane_size.is_some() {
-                    ex.decoder = Decoder::new(DecodeParams {
-                        plane_size: saved,
-                        ..*ex.decoder.params()
-                    })?;
-                }
+                ex.decoder = decoder;
                 for _ in 0..source.damaged() {
                     ex.errors.record(ErrorKind::Truncated);
                 }

@@ -162,6 +162,8 @@ fn marker_range(
         None => config::Config::default(),
     };
     let mut detector = MarkerDetector::new(Dictionary::default())?;
+    let range_camera =
+        marker_range::RangeCamera::new(&cart.camera, sensor, resolution.0, resolution.1);
     for &side in sizes {
         let dir = out.join(format!("{:.0}mm", side * 1000.0));
         std::fs::create_dir_all(&dir).with_context(|| format!("creating {}", dir.display()))?;
@@ -175,16 +177,7 @@ fn marker_range(
         writeln!(images, "image,distance_m")?;
         let mut missed = Vec::new();
         for (i, &d) in distances.iter().enumerate() {
-            let bgr = marker_range::render(
-                &cart.camera,
-                sensor,
-                resolution.0,
-                resolution.1,
-                id,
-                side,
-                d,
-                i as u64,
-            )?;
+            let bgr = range_camera.render(id, side, d, i as u64)?;
             let name = format!("d{d:.3}m.png");
             let path = dir.join(&name);
             opencv::imgcodecs::imwrite(

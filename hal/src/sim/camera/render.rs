@@ -17,7 +17,7 @@
 //! so there is no separate mosaic or split step. Marker pixels are supersampled (3 x 3) so
 //! that their edges, whose corners are ground truth, are anti-aliased.
 
-use super::super::raycast::{RayCaster, Surface};
+use super::super::raycast::{RayCaster, Segment, Surface};
 use super::super::rng::mix64;
 use super::super::trajectory::Pose2;
 use super::appearance::Appearance;
@@ -326,15 +326,17 @@ struct Pixel<'a> {
     exposure: &'a Exposure,
 }
 
-/// A ray's wall crossing: segment, ray parameter, position along the segment (0..1).
+/// A ray's wall crossing: segment (its index and the segment itself, looked up once per
+/// pixel), ray parameter, position along the segment (0..1).
 #[derive(Debug, Clone, Copy)]
-struct Crossing {
+struct Crossing<'a> {
     seg: u32,
+    s: &'a Segment,
     t: f64,
     u: f64,
 }
 
-impl Pixel<'_> {
+impl<'a> Pixel<'a> {
     /// A platform-frame ray in E.
     #[inline]
     fn to_e(&self, d: [f32; 3]) -> [f64; 3] {
@@ -348,7 +350,7 @@ impl Pixel<'_> {
 
     /// Where `dir` crosses segment `seg` (ignoring heights), if ahead and within it.
     #[inline]
-    fn cross(&self, seg: u32, dir: [f64; 3]) -> Option<Crossing> {
+    fn cross(&self, seg: u32, dir: [f64; 3]) -> Option<Crossing<'a>> {
         let s = self.scene.caster.segment(seg)?;
         let denom = dir[0] * s.e[1] - dir[1] * s.e[0];
         if denom.abs() < 1e-15 {
@@ -359,7 +361,7 @@ impl Pixel<'_> {
         let qy = s.a[1] - self.centre[1];
         let t = (qx * s.e[1] - qy * s.e[0]) * inv;
         let u = (qx * dir[1] - qy * dir[0]) * inv;
-        (t > 1e-9 && (0.0..=1.0).contains(&u)).then_some(Crossing { seg, t, u })
+        (t > 1e-9 && (0.0..=1.0).contains(&u)).then_some(Crossing { seg, s, t, u })
     }
 
     /// Albedo times light of channel `ch` along `dir` (unit, E), given the candidate
@@ -375,7 +377,7 @@ impl Pixel<'_> {
         ch: usize,
     ) -> f32 {
         let scene = self.scene;
-        let mut best: Option<Crossing> = None;
+        let mut best: Option<Crossing<'a>> = None;
         for (k, &seg) in candidates.iter().enumerate() {
             if seg == NO_SEGMENT || (k == 1 && seg == candidates[0]) {
                 continue;
@@ -390,10 +392,7 @@ impl Pixel<'_> {
         match best {
             Some(c) => {
                 let z = self.centre[2] + c.t * dir[2];
-                let top = scene
-                    .caster
-                    .segment(c.seg)
-                    .map_or(scene.ceiling_z_m, |s| s.top_z_m);
+                let top = c.s.top_z_m;
                 if z >= scene.floor_z_m && z <= top {
                     self.shade_wall(view, c, dir, row, col, ch)
                 } else if z > top && top < scene.ceiling_z_m - 1e-9 {
@@ -465,16 +464,14 @@ impl Pixel<'_> {
     fn shade_wall(
         &self,
         view: &SensorView,
-        c: Crossing,
+        c: Crossing<'a>,
         dir: [f64; 3],
         row: usize,
         col: usize,
         ch: usize,
     ) -> f32 {
         let app = &self.scene.appearance;
-        let Some(s) = self.scene.caster.segment(c.seg) else {
-            return 0.0;
-        };
+        let s = c.s;
         // sqrt is one instruction; hypot is a libm call, and this runs per wall pixel.
         let len = (s.e[0] * s.e[0] + s.e[1] * s.e[1]).sqrt();
         let cos = s.normal[0] * dir[0] + s.normal[1] * dir[1];
@@ -522,7 +519,7 @@ impl Pixel<'_> {
     /// Where `dir` meets the infinite line of segment `s`: (position along it in segment
     /// lengths, ray parameter).
     #[inline]
-    fn cross_line(&self, s: &super::super::raycast::Segment, dir: [f64; 3]) -> Option<(f64, f64)> {
+    fn cross_line(&self, s: &Segment, dir: [f64; 3]) -> Option<(f64, f64)> {
         let denom = dir[0] * s.e[1] - dir[1] * s.e[0];
         if denom.abs() < 1e-15 {
             return None;

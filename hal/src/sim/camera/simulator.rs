@@ -4,8 +4,9 @@
 //! frames exactly like real ones. A [`CameraSource`], like the libdc1394 driver and the
 //! replays.
 //!
-//! The sensors of a frame render in parallel (scoped threads, one share of the sensors each):
-//! rendering and encoding are independent per sensor, and the frame is assembled after.
+//! The sensors of a frame render in parallel (scoped threads taking the sensors one at a
+//! time): rendering and encoding are independent per sensor, and the frame is assembled
+//! after.
 
 use std::time::Instant;
 
@@ -157,6 +158,8 @@ pub struct CameraSimulator {
     frame: Vec<u8>,
     render_s: f64,
     last_truth: Option<FrameTruth>,
+    /// Worker threads per frame, settled once (`available_parallelism` reads cgroup files).
+    threads: usize,
 }
 
 impl CameraSimulator {
@@ -191,6 +194,11 @@ impl CameraSimulator {
         };
         let views = head.sensors.iter().map(|s| SensorView::new(*s)).collect();
         let clock = CameraClock::new(config.clock);
+        let threads = match config.threads {
+            0 => std::thread::available_parallelism().map_or(1, |n| n.get()),
+            n => n,
+        }
+        .clamp(1, SENSORS);
         let end = end_s.map_or(trajectory.duration_s(), |e| e.min(trajectory.duration_s()));
         Ok(CameraSimulator {
             scene,
@@ -220,6 +228,7 @@ impl CameraSimulator {
             frame: Vec::new(),
             render_s: 0.0,
             last_truth: None,
+            threads,
         })
     }
 
@@ -304,11 +313,7 @@ impl CameraSimulator {
             noise_dn: self.config.noise_dn,
             ..Exposure::default()
         };
-        let threads = match self.config.threads {
-            0 => std::thread::available_parallelism().map_or(1, |n| n.get()),
-            n => n,
-        }
-        .clamp(1, SENSORS);
+        let threads = self.threads;
         let (scene, views, head, z) = (&self.scene, &self.views, &self.head, self.platform_z_m);
         let quality = self.config.jpeg_quality.clamp(1, 100);
         let seed = mix64(self.config.seed ^ mix64(k));
