@@ -125,8 +125,12 @@ pub fn run(options: DaemonOptions) -> Result<(), DaemonError> {
             what: "lidar writer",
             source,
         })?;
-    let (camera, camera_stats) =
-        CameraThread::spawn(config.camera.clone(), sync_interval, CAMERA_OPEN_TIMEOUT);
+    let (camera, camera_stats) = CameraThread::spawn(
+        config.camera.clone(),
+        sync_interval,
+        CAMERA_OPEN_TIMEOUT,
+        Some(receiver.stats().clone()),
+    );
     log::info!(
         "acquiring: lidar on {}, camera {} ({:?}), control socket {}",
         receiver.local_address(),

@@ -48,6 +48,17 @@ pub enum CameraBackend {
     Replay,
 }
 
+/// Where a replayed camera's pacing starts.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default, Serialize, Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum ReplayAnchor {
+    /// When the daemon opens the camera.
+    #[default]
+    Start,
+    /// When the first LIDAR datagram arrives (the replayed run's first LIDAR packet).
+    Lidar,
+}
+
 /// Ladybug3 Format7 video mode (LADYBUG3.md).
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Default, Serialize, Deserialize)]
 pub enum VideoMode {
@@ -501,6 +512,12 @@ pub struct CameraConfig {
     /// Recording replayed when `backend = "replay"`.
     #[serde(skip_serializing_if = "Option::is_none")]
     pub replay_path: Option<PathBuf>,
+    /// Replay speed factor (1 = as recorded).
+    pub replay_speed: f64,
+    /// What the replay's pacing starts from: the daemon's start, or the first LIDAR datagram
+    /// received (`"lidar"`: a run streamed back with `sim stream` plays its frames aligned with
+    /// its LIDAR packets, as they were recorded).
+    pub replay_anchor: ReplayAnchor,
     /// Which camera to open; `None` = the only Ladybug3 on the bus (more than one is an error).
     #[serde(skip_serializing_if = "Option::is_none")]
     pub guid: Option<CameraGuid>,
@@ -532,6 +549,8 @@ impl Default for CameraConfig {
         CameraConfig {
             backend: CameraBackend::Dc1394,
             replay_path: None,
+            replay_speed: 1.0,
+            replay_anchor: ReplayAnchor::Start,
             guid: None,
             mode: VideoMode::Format7_7,
             frame_rate_hz: 10.0,
@@ -557,6 +576,7 @@ impl CameraConfig {
 
     pub(crate) fn check(&self, c: &mut Checks) {
         c.range("camera.frame_rate_hz", self.frame_rate_hz, 1.0, 30.0);
+        c.range("camera.replay_speed", self.replay_speed, 0.01, 1000.0);
         let max = self.mode.max_frame_rate_hz();
         if self.frame_rate_hz > max && self.frame_rate_hz <= 30.0 {
             c.invalid(

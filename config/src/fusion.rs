@@ -30,13 +30,17 @@ pub struct FusionConfig {
     pub smoother_relinearize_skip: u32,
     /// Run a batch optimization over the whole graph after the run ends.
     pub batch_after_run: bool,
+    /// Height of the platform origin (the LIDAR centre) above the floor, metres: the z of
+    /// every geo-tag (the smoother is planar).
+    pub platform_height_m: f64,
 }
 
 impl Default for FusionConfig {
     fn default() -> Self {
         FusionConfig {
             odometry_deskew: true,
-            odometry_voxel_size_m: 0.25,
+            // Measured on the simulated hallway: 0.3-0.5 m all reach < 0.1% drift.
+            odometry_voxel_size_m: 0.4,
             odometry_max_points_per_voxel: 20,
             odometry_local_map_radius_m: 60.0,
             odometry_initial_threshold_m: 2.0,
@@ -46,12 +50,19 @@ impl Default for FusionConfig {
             smoother_relinearize_threshold: 0.1,
             smoother_relinearize_skip: 1,
             batch_after_run: true,
+            platform_height_m: 0.934,
         }
     }
 }
 
 impl FusionConfig {
     pub(crate) fn check(&self, c: &mut Checks) {
+        c.range(
+            "fusion.platform_height_m",
+            self.platform_height_m,
+            0.0,
+            10.0,
+        );
         c.range(
             "fusion.odometry_voxel_size_m",
             self.odometry_voxel_size_m,

@@ -149,6 +149,16 @@ pub(crate) fn default_toml() -> String {
         "\"runs/2024-05-01T10-00-00\"",
         "Frame store or vendor .pgr stream to replay when backend = \"replay\" (required then).",
     );
+    t.key(
+        "replay_speed",
+        &c.replay_speed,
+        "Replay speed factor, 0.01..=1000 (1 = as recorded).",
+    );
+    t.key(
+        "replay_anchor",
+        &c.replay_anchor,
+        "Replay pacing starts at the daemon's start (\"start\") or the first LIDAR datagram (\"lidar\").",
+    );
     t.optional(
         "guid",
         "\"0x00b09d0100a1b2c3\"",
@@ -454,6 +464,11 @@ pub(crate) fn default_toml() -> String {
         "batch_after_run",
         &f.batch_after_run,
         "Batch-optimize the whole graph after the run: true | false.",
+    );
+    t.key(
+        "platform_height_m",
+        &f.platform_height_m,
+        "Height of the LIDAR centre above the floor (the z of every geo-tag), metres, 0..=10.",
     );
 
     let rec = &d.recording;

@@ -1,5 +1,6 @@
 //! truthcart fusion: scans and frames in, a geo-tagged image database out.
 pub mod camera;
+pub mod fuse;
 pub mod markers;
 pub mod odometry;
 pub mod simulation;

@@ -15,6 +15,7 @@
 //! thread that dequeues from it), and the result of the open is reported back to
 //! [`CameraThread::spawn`].
 
+pub mod replay;
 pub mod sim_head;
 
 use std::error::Error;
@@ -28,11 +29,11 @@ use config::{CameraBackend, CameraConfig};
 use crossbeam_channel::{Receiver, Sender};
 use hal::ladybug::sequence::SequenceTracker;
 use hal::record::frame_store::{self, FrameStoreSource, FrameStoreWriter, RecordMeta};
-use hal::sim::{PacedCamera, StreamClock};
 use hal::source::{CameraFrameMeta, CameraSource};
 use serde::{Deserialize, Serialize};
 use serde_json::json;
 
+use crate::lidar::LidarStats;
 use crate::recorder::ActiveRun;
 
 /// Consecutive source errors after which the camera is reported `dead` (it goes on being
@@ -43,6 +44,12 @@ const DEAD_AFTER_ERRORS: u64 = 3;
 pub trait FrameSource {
     /// The longest frame, bytes.
     fn max_frame_len(&self) -> usize;
+    /// Whether a frame can be asked for now; a source that must wait for something else (a
+    /// replay anchored to the LIDAR stream) waits up to `timeout` and says no, so the camera
+    /// thread keeps serving its commands meanwhile.
+    fn wait_ready(&mut self, _timeout: Duration) -> bool {
+        true
+    }
     /// The next frame into `buf` (see [`CameraSource::next_frame`]).
     fn next_frame(
         &mut self,
@@ -174,8 +181,12 @@ pub fn backend_name(backend: CameraBackend) -> &'static str {
     }
 }
 
-/// Opens the configured camera source (on the calling thread).
-pub fn open_source(camera: &CameraConfig) -> Result<Box<dyn FrameSource>, String> {
+/// Opens the configured camera source (on the calling thread); `lidar` is the LIDAR
+/// receiver's counters, which a LIDAR-anchored replay starts from.
+pub fn open_source(
+    camera: &CameraConfig,
+    lidar: Option<Arc<LidarStats>>,
+) -> Result<Box<dyn FrameSource>, String> {
     match camera.backend {
         CameraBackend::Simulator => sim_head::paced_simulator(camera)
             .map(|s| Box::new(s) as Box<dyn FrameSource>)
@@ -188,13 +199,16 @@ pub fn open_source(camera: &CameraConfig) -> Result<Box<dyn FrameSource>, String
             let source = FrameStoreSource::open(&dir).map_err(|e| {
                 format!("camera.backend = \"replay\": cannot open the frame store: {e}")
             })?;
-            let origin_ns = source.store().meta(0).map_or(0, |m| m.t_host_ns);
-            let clock = StreamClock {
-                origin_ns,
-                start: Instant::now(),
-                speed: 1.0,
-            };
-            Ok(Box::new(PacedCamera::new(source, clock)))
+            let run_dir = (dir != *path).then_some(path.as_path());
+            replay::ReplayCamera::open(
+                source,
+                run_dir,
+                camera.replay_speed,
+                camera.replay_anchor,
+                lidar,
+            )
+            .map(|s| Box::new(s) as Box<dyn FrameSource>)
+            .map_err(|e| format!("camera.backend = \"replay\": {e}"))
         }
         CameraBackend::Dc1394 => open_dc1394(camera),
     }
@@ -257,6 +271,7 @@ impl CameraThread {
         camera: CameraConfig,
         sync_interval: Duration,
         open_timeout: Duration,
+        lidar: Option<Arc<LidarStats>>,
     ) -> (Option<CameraThread>, Arc<CameraStats>) {
         let stats = Arc::new(CameraStats::new());
         let (commands, rx) = crossbeam_channel::unbounded();
@@ -268,7 +283,7 @@ impl CameraThread {
         let spawned = std::thread::Builder::new()
             .name("camera".to_owned())
             .spawn(move || {
-                let source = match open_source(&camera) {
+                let source = match open_source(&camera, lidar) {
                     Ok(s) => s,
                     Err(e) => {
                         let _ = opened_tx.send(Err(e));
@@ -403,6 +418,9 @@ impl Thread {
                 if let Ok(command) = self.commands.recv_timeout(Duration::from_millis(100)) {
                     self.command(command);
                 }
+                continue;
+            }
+            if !self.source.wait_ready(Duration::from_millis(20)) {
                 continue;
             }
             match self.source.next_frame(&mut self.buffer) {

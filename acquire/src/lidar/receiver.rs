@@ -290,6 +290,9 @@ impl ReceiveThread {
                     counts.foreign_source_drops += 1;
                     continue;
                 }
+                if counts.first_host_ns == 0 {
+                    counts.first_host_ns = t_host_ns;
+                }
                 // Sensor datagrams before this one: pushed in earlier laps, accepted earlier in
                 // this one, or dropped for a full ring.
                 let sequence = counts.pushed + accepted as u64 + counts.ring_drops;

@@ -36,6 +36,8 @@ pub(crate) struct ReceiveCounts {
     pub last_receive_errno: i32,
     pub last_kernel_realtime_ns: u64,
     pub last_host_ns: u64,
+    /// Host stamp of the first datagram accepted (0 = none yet).
+    pub first_host_ns: u64,
     pub realtime_steps: u64,
     pub realtime_minus_monotonic_ns: i64,
 }
@@ -63,6 +65,7 @@ pub struct LidarStats {
     last_receive_errno: AtomicI32,
     last_kernel_realtime_ns: AtomicU64,
     last_host_ns: AtomicU64,
+    first_host_ns: AtomicU64,
     realtime_steps: AtomicU64,
     realtime_minus_monotonic_ns: AtomicI64,
     // Written by the consumer only.
@@ -91,6 +94,7 @@ impl LidarStats {
             last_receive_errno: AtomicI32::new(0),
             last_kernel_realtime_ns: AtomicU64::new(0),
             last_host_ns: AtomicU64::new(0),
+            first_host_ns: AtomicU64::new(0),
             realtime_steps: AtomicU64::new(0),
             realtime_minus_monotonic_ns: AtomicI64::new(clock.realtime_minus_monotonic_ns),
             delivered: AtomicU64::new(0),
@@ -119,9 +123,17 @@ impl LidarStats {
         self.last_kernel_realtime_ns
             .store(c.last_kernel_realtime_ns, Relaxed);
         self.last_host_ns.store(c.last_host_ns, Relaxed);
+        self.first_host_ns.store(c.first_host_ns, Relaxed);
         self.realtime_steps.store(c.realtime_steps, Relaxed);
         self.realtime_minus_monotonic_ns
             .store(c.realtime_minus_monotonic_ns, Relaxed);
+    }
+
+    /// Host stamp (CLOCK_MONOTONIC ns) of the first datagram accepted from the sensor: what a
+    /// replayed camera aligns its pacing with (`camera.replay_anchor = "lidar"`).
+    pub fn first_host_ns(&self) -> Option<u64> {
+        let t = self.first_host_ns.load(Relaxed);
+        (t != 0).then_some(t)
     }
 
     /// Counts one datagram handed to the consumer, and its malformation if any.

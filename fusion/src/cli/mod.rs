@@ -4,6 +4,8 @@ pub mod acquire;
 pub mod camera;
 pub mod config;
 pub mod control;
+pub mod demo;
+pub mod fuse;
 pub mod lidar;
 pub mod markers;
 pub mod odometry;
@@ -44,6 +46,10 @@ pub enum Command {
         #[command(subcommand)]
         cmd: config::ConfigCommand,
     },
+    /// The main job: a simulated cart run through acquisition and fusion, end to end.
+    Demo(demo::DemoArgs),
+    /// The fusion process: odometry, marker keyframes, the smoother, every frame geo-tagged.
+    Fuse(fuse::FuseArgs),
     /// Inspect, decode and synthesise Velodyne captures.
     Lidar {
         #[command(subcommand)]
@@ -85,6 +91,8 @@ pub fn run(cli: Cli) -> anyhow::Result<ExitCode> {
         Command::Status(args) => control::run(::acquire::control::Request::Status, args),
         Command::Camera { cmd } => camera::run(cmd),
         Command::Config { cmd } => config::run(cmd),
+        Command::Demo(args) => demo::run(args),
+        Command::Fuse(args) => fuse::run(args),
         Command::Lidar { cmd } => lidar::run(cmd),
         Command::Markers { cmd } => markers::run(cmd),
         Command::Odometry(args) => odometry::run(args),

@@ -46,7 +46,7 @@ pub enum MarkerError {
 }
 
 /// Attaches an operation name to OpenCV errors (as `camera::decode` does for its own errors).
-trait CvContext<T> {
+pub(crate) trait CvContext<T> {
     fn cv(self, op: &'static str) -> Result<T, MarkerError>;
 }
 

@@ -4,6 +4,8 @@
 //! thesis range model, all four a PnP pose.
 
 pub mod detect;
+pub mod keyframe;
+pub mod measure;
 
 use std::fmt;
 use std::str::FromStr;
@@ -11,6 +13,8 @@ use std::str::FromStr;
 use opencv::aruco::PREDEFINED_DICTIONARY_NAME;
 
 pub use detect::{DetectedMarker, DetectorConfig, MarkerDetector, MarkerError};
+pub use keyframe::{Keyframe, KeyframeSelector};
+pub use measure::{measure, MarkerMeasurement, MeasureConfig};
 
 /// An OpenCV predefined ArUco dictionary: `NxN_M` is M markers of N x N code cells (plus a
 /// one-cell black border). The cart's markers are 6x6_250 (DESIGN.md); the thesis also tested

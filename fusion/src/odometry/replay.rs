@@ -53,11 +53,18 @@ impl ClockFit {
     pub fn host_s(&self, sensor_us: f64) -> f64 {
         self.host_origin_s + self.rate * (sensor_us - self.sensor_origin_us) * 1e-6
     }
+
+    /// The unwrapped sensor time of host seconds `host_s` (the inverse of [`ClockFit::host_s`]).
+    pub fn sensor_us(&self, host_s: f64) -> f64 {
+        let rate = if self.rate > 0.0 { self.rate } else { 1.0 };
+        self.sensor_origin_us + (host_s - self.host_origin_s) / rate * 1e6
+    }
 }
 
-/// Accumulates (sensor, host) pairs, centred on the first for precision.
+/// Accumulates (sensor, host) pairs, centred on the first for precision. Running sums, so
+/// the fit is O(1) at any time: the fusion process refits online as packets arrive.
 #[derive(Debug, Clone, Copy, Default)]
-struct ClockFitter {
+pub struct ClockFitter {
     origin: Option<(f64, u64)>,
     n: f64,
     sx: f64,
@@ -68,7 +75,8 @@ struct ClockFitter {
 }
 
 impl ClockFitter {
-    fn add(&mut self, sensor_us: f64, host_ns: u64) {
+    /// Adds one pair: an unwrapped sensor time and the host's stamp of it.
+    pub fn add(&mut self, sensor_us: f64, host_ns: u64) {
         let (s0, h0) = *self.origin.get_or_insert((sensor_us, host_ns));
         let x = (sensor_us - s0) * 1e-6;
         let y = (host_ns as i128 - h0 as i128) as f64 * 1e-9;
@@ -80,7 +88,18 @@ impl ClockFitter {
         self.syy += y * y;
     }
 
-    fn fit(&self) -> ClockFit {
+    /// Pairs added.
+    pub fn len(&self) -> usize {
+        self.n as usize
+    }
+
+    /// Whether no pair was added.
+    pub fn is_empty(&self) -> bool {
+        self.n == 0.0
+    }
+
+    /// The least-squares line through the pairs so far.
+    pub fn fit(&self) -> ClockFit {
         let Some((s0, h0)) = self.origin else {
             return ClockFit::default();
         };

@@ -1,0 +1,154 @@
+//! `truthcart fuse`: the fusion process. Offline over a recorded run directory (`--run`), or
+//! live from the acquisition daemon's iceoryx2 services.
+
+use std::io::Write;
+use std::path::{Path, PathBuf};
+use std::process::ExitCode;
+use std::time::Instant;
+
+use anyhow::Context;
+use clap::Args;
+use serde::Serialize;
+
+use fusion::fuse::offline::feed_run_dir;
+use fusion::fuse::setup::setup_from_config;
+use fusion::fuse::truth::{compare, TruthReport};
+use fusion::fuse::FusionRun;
+
+/// `truthcart fuse --run RUN_DIR` (offline) or `truthcart fuse --config FILE` (live).
+#[derive(Debug, Args)]
+pub struct FuseArgs {
+    /// The cart configuration (default with --run: the run's run.toml).
+    #[arg(long)]
+    config: Option<PathBuf>,
+    /// Re-process a recorded run directory instead of subscribing to the daemon.
+    #[arg(long)]
+    run: Option<PathBuf>,
+    /// The landmark survey (overrides markers.landmarks).
+    #[arg(long)]
+    survey: Option<PathBuf>,
+    /// A simulated run's truth directory: report the geo-tag errors against it.
+    #[arg(long)]
+    truth: Option<PathBuf>,
+    /// Where the run's factor graph is written (truthcart graph format); default
+    /// fusion.graph in the run directory.
+    #[arg(long)]
+    graph: Option<PathBuf>,
+    /// Print one JSON object instead of the text summary.
+    #[arg(long)]
+    json: bool,
+}
+
+#[derive(Debug, Serialize)]
+struct Summary {
+    datagrams: u64,
+    malformed_datagrams: u64,
+    frames: u64,
+    frames_tagged_online: usize,
+    frames_tagged_final: usize,
+    poses: usize,
+    degenerate_scans: usize,
+    landmarks: usize,
+    keyframes: usize,
+    keyframes_in_graph: usize,
+    gaps: usize,
+    batch_initial_error: f64,
+    batch_final_error: f64,
+    batch_iterations: usize,
+    wall_s: f64,
+    lidar_s: f64,
+    markers_s: f64,
+    smoother_s: f64,
+    tagging_s: f64,
+    truth: Option<TruthReport>,
+}
+
+pub fn run(args: FuseArgs) -> anyhow::Result<ExitCode> {
+    let Some(run_dir) = args.run.clone() else {
+        anyhow::bail!("live fusion needs the iceoryx2 services (not built yet): use --run RUN_DIR");
+    };
+    let config_path = args
+        .config
+        .clone()
+        .unwrap_or_else(|| run_dir.join("run.toml"));
+    let mut cfg = config::Config::load(&config_path).map_err(|e| anyhow::anyhow!("{e}"))?;
+    if let Some(s) = &args.survey {
+        cfg.markers.landmarks =
+            Some(std::fs::canonicalize(s).with_context(|| format!("{}", s.display()))?);
+    }
+    let base = config_path.parent().unwrap_or(Path::new(".")).to_owned();
+    let setup = setup_from_config(&cfg, &base)?;
+    let mut fusion = FusionRun::new(setup.fuse)?;
+    let t0 = Instant::now();
+    let stats = feed_run_dir(&run_dir, &mut fusion, |_, _| {})?;
+    let finish = fusion.finish()?;
+    let wall_s = t0.elapsed().as_secs_f64();
+    let graph_path = args
+        .graph
+        .clone()
+        .unwrap_or_else(|| run_dir.join("fusion.graph"));
+    write_graph(&fusion, &graph_path)?;
+    let truth = match &args.truth {
+        Some(dir) => Some(compare(&fusion, dir)?),
+        None => None,
+    };
+    let t = fusion.times;
+    let summary = Summary {
+        datagrams: stats.datagrams,
+        malformed_datagrams: fusion.lidar().malformed.total(),
+        frames: stats.frames,
+        frames_tagged_online: fusion
+            .frames()
+            .iter()
+            .filter(|f| f.online.is_some())
+            .count(),
+        frames_tagged_final: fusion
+            .frames()
+            .iter()
+            .filter(|f| f.final_tag.is_some())
+            .count(),
+        poses: fusion.poses().len(),
+        degenerate_scans: fusion.poses().iter().filter(|p| p.degenerate).count(),
+        landmarks: fusion.graph().landmark_ids().count(),
+        keyframes: fusion.keyframes().len(),
+        keyframes_in_graph: fusion
+            .keyframes()
+            .iter()
+            .filter(|k| {
+                matches!(
+                    k.outcome,
+                    Some(fusion::fuse::graph::KeyframeOutcome::Added { .. })
+                )
+            })
+            .count(),
+        gaps: fusion.gaps().len(),
+        batch_initial_error: finish.batch_initial_error,
+        batch_final_error: finish.batch_final_error,
+        batch_iterations: finish.batch_iterations,
+        wall_s,
+        lidar_s: t.lidar.as_secs_f64(),
+        markers_s: t.markers.as_secs_f64(),
+        smoother_s: t.smoother.as_secs_f64(),
+        tagging_s: t.tagging.as_secs_f64(),
+        truth,
+    };
+    if args.json {
+        println!("{}", serde_json::to_string(&summary)?);
+    } else {
+        println!("{}", serde_json::to_string_pretty(&summary)?);
+    }
+    Ok(ExitCode::SUCCESS)
+}
+
+fn write_graph(fusion: &FusionRun, path: &Path) -> anyhow::Result<()> {
+    let graph = fusion.graph().factor_graph();
+    let tmp = path.with_extension("graph.tmp");
+    let mut out = std::io::BufWriter::new(
+        std::fs::File::create(&tmp).with_context(|| format!("creating {}", tmp.display()))?,
+    );
+    fusion::smoother::io::truthcart::write(&mut out, &graph.factors, &graph.initial)?;
+    out.flush()?;
+    drop(out);
+    std::fs::rename(&tmp, path).with_context(|| format!("writing {}", path.display()))?;
+    Ok(())
+}

@@ -1,0 +1,171 @@
+//! A fusion run's setup from the cart configuration.
+
+use std::path::{Path, PathBuf};
+
+use config::camera::{BayerOrder, SensorId};
+use config::markers::{RangeMethod, UnknownIds};
+use config::noise::RobustKernel;
+use config::Config;
+use hal::velodyne::Calibration;
+
+use crate::camera::{BayerPattern, DecodeParams};
+use crate::markers::{Dictionary, MeasureConfig};
+use crate::odometry::OdometryConfig;
+use crate::smoother::isam::IsamParams;
+use crate::smoother::noise::Robust;
+use crate::smoother::se2::Pose2;
+
+use super::camera::CameraFront;
+use super::geotag::Rig;
+use super::graph::GraphConfig;
+use super::run::FuseSetup;
+use super::survey::{positions, read_survey, SurveyedMarker};
+
+/// Why the configuration does not make a fusion run.
+#[derive(Debug, thiserror::Error)]
+pub enum SetupError {
+    #[error("lidar.calibration {path}: {source}")]
+    Calibration {
+        path: PathBuf,
+        source: hal::velodyne::CalibrationError,
+    },
+    #[error("markers.landmarks: {0}")]
+    Survey(#[from] super::survey::SurveyError),
+    #[error("markers.dictionary: {0}")]
+    Dictionary(String),
+    #[error(transparent)]
+    Camera(#[from] super::camera::CameraFrontError),
+}
+
+/// The setup, plus the survey as read (for the database's landmarks table).
+pub struct Setup {
+    pub fuse: FuseSetup,
+    pub survey: Vec<SurveyedMarker>,
+}
+
+/// Builds the run's setup from `cfg`. Relative paths in it (calibration, landmarks) are
+/// taken from `base` (the config file's directory).
+pub fn setup_from_config(cfg: &Config, base: &Path) -> Result<Setup, SetupError> {
+    let resolve = |p: &Path| {
+        if p.is_absolute() {
+            p.to_owned()
+        } else {
+            base.join(p)
+        }
+    };
+    let calibration = match &cfg.lidar.calibration {
+        Some(p) => {
+            let path = resolve(p);
+            Calibration::load(&path).map_err(|source| SetupError::Calibration { path, source })?
+        }
+        None => {
+            log::info!("no lidar.calibration: using the built-in HDL-64E S2 calibration");
+            Calibration::builtin_hdl64e_s2()
+        }
+    };
+    let f = &cfg.fusion;
+    let odometry = OdometryConfig {
+        deskew: f.odometry_deskew,
+        voxel_size_m: f.odometry_voxel_size_m,
+        max_points_per_voxel: f.odometry_max_points_per_voxel as usize,
+        initial_threshold_m: f.odometry_initial_threshold_m,
+        min_motion_m: f.odometry_min_motion_m,
+        min_range_m: cfg.lidar.min_range_m,
+        max_range_m: cfg.lidar.max_range_m,
+        ..OdometryConfig::default()
+    };
+    let s0 = cfg.camera.sensors.get(SensorId::S0);
+    let (w, h) = (s0.width, s0.height);
+    let rig = Rig {
+        sensors: crate::simulation::head_model(&cfg.camera, w, h).sensors,
+        platform_z_m: f.platform_height_m,
+    };
+    let full =
+        (w as usize, h as usize) == (hal::ladybug::SENSOR_WIDTH, hal::ladybug::SENSOR_HEIGHT);
+    let params = DecodeParams {
+        buffer_index: cfg.camera.sensor_buffer_index,
+        bayer: match cfg.camera.bayer_order {
+            BayerOrder::Rggb => BayerPattern::Rggb,
+            BayerOrder::Grbg => BayerPattern::Grbg,
+            BayerOrder::Gbrg => BayerPattern::Gbrg,
+            BayerOrder::Bggr => BayerPattern::Bggr,
+        },
+        plane_size: (!full).then_some((w as usize / 2, h as usize / 2)),
+    };
+    let m = &cfg.markers;
+    // The config crate spells dictionaries as OpenCV's names, which `Dictionary` parses.
+    let name = serde_json::to_value(m.dictionary)
+        .ok()
+        .and_then(|v| v.as_str().map(str::to_owned))
+        .unwrap_or_default();
+    let dictionary: Dictionary = name
+        .parse()
+        .map_err(|e| SetupError::Dictionary(format!("{e}")))?;
+    let facing = m
+        .facing_sensors
+        .iter()
+        .filter_map(|s| SensorId::ALL.iter().position(|a| a == s))
+        .collect();
+    let measure = MeasureConfig {
+        method: m.range_method,
+        model: m.range_model.clone(),
+        side_m: m.side_length_m,
+    };
+    let camera = CameraFront::new(params, dictionary, facing, measure, m.keyframe_threshold_px)?;
+    let n = &cfg.noise;
+    let survey = match &m.landmarks {
+        Some(p) => read_survey(&resolve(p))?,
+        None => {
+            log::warn!("no markers.landmarks survey: every marker is an unprimed landmark");
+            Vec::new()
+        }
+    };
+    let graph = GraphConfig {
+        start: Pose2::new(n.start_x_m, n.start_y_m, n.start_yaw_deg.to_radians()),
+        start_sigmas: [
+            n.start_sigma_x_m,
+            n.start_sigma_y_m,
+            n.start_sigma_yaw_deg.to_radians(),
+        ],
+        odometry_sigmas: [
+            n.odometry_sigma_x_m,
+            n.odometry_sigma_y_m,
+            n.odometry_sigma_yaw_deg.to_radians(),
+        ],
+        odometry_sigma_floor: [0.002, 0.002, 0.02f64.to_radians()],
+        landmark_prior_sigma_m: n.landmark_prior_sigma_m,
+        robust: match n.robust_kernel {
+            RobustKernel::None => None,
+            RobustKernel::Huber => Some(Robust::Huber {
+                k: n.robust_kernel_parameter,
+            }),
+            RobustKernel::Cauchy => Some(Robust::Cauchy {
+                k: n.robust_kernel_parameter,
+            }),
+        },
+        add_unknown: m.unknown_ids == UnknownIds::AddUnprimed,
+        isam: IsamParams {
+            relinearize_threshold: f.smoother_relinearize_threshold,
+            relinearize_skip: f.smoother_relinearize_skip as usize,
+            ..IsamParams::default()
+        },
+    };
+    let sigma_range_m = match m.range_method {
+        RangeMethod::AreaRat12 => m.range_model.sigma_m,
+        RangeMethod::Pnp => n.pnp_range_sigma_m,
+    };
+    Ok(Setup {
+        fuse: FuseSetup {
+            calibration,
+            odometry,
+            camera,
+            rig,
+            graph,
+            survey: positions(&survey),
+            sigma_bearing_rad: n.bearing_sigma_deg.to_radians(),
+            sigma_range_m,
+            batch_after_run: f.batch_after_run,
+        },
+        survey,
+    })
+}

@@ -1,0 +1,219 @@
+//! A fusion run against the simulator's ground truth (`truth/` of a simulated run
+//! directory): geo-tag position and heading errors of every frame of every sensor, matched by
+//! the camera's sequence id (which survives acquisition and replay untouched), for the
+//! online tags, the final tags and the odometry alone; and landmark errors.
+
+use std::collections::HashMap;
+use std::path::Path;
+
+use nalgebra::{Quaternion, UnitQuaternion};
+use serde::Serialize;
+
+use super::geotag::SensorPose;
+use super::run::FusionRun;
+
+/// One true sensor pose.
+#[derive(Debug, Clone, Copy)]
+struct TruePose {
+    centre: [f64; 3],
+    rotation: UnitQuaternion<f64>,
+}
+
+/// Position and heading RMSE of a set of tags.
+#[derive(Debug, Clone, Copy, Default, Serialize, PartialEq)]
+pub struct TagErrors {
+    /// Sensor images compared.
+    pub n: usize,
+    pub position_rmse_m: f64,
+    pub position_max_m: f64,
+    pub heading_rmse_deg: f64,
+    pub heading_max_deg: f64,
+}
+
+/// The comparison.
+#[derive(Debug, Clone, Default, Serialize)]
+pub struct TruthReport {
+    pub online: TagErrors,
+    #[serde(rename = "final")]
+    pub final_tags: TagErrors,
+    pub odometry_only: TagErrors,
+    /// Landmarks compared and their position RMSE, metres.
+    pub landmarks: usize,
+    pub landmark_rmse_m: f64,
+    /// Frames of the run without a true pose (sequence not in the truth).
+    pub unmatched_frames: usize,
+}
+
+/// Why the truth could not be read.
+#[derive(Debug, thiserror::Error)]
+#[error("{path}:{line}: {message}")]
+pub struct TruthError {
+    pub path: String,
+    pub line: usize,
+    pub message: String,
+}
+
+/// Compares `run` with the truth in `truth_dir`.
+pub fn compare(run: &FusionRun, truth_dir: &Path) -> Result<TruthReport, TruthError> {
+    let frames = read_camera_truth(&truth_dir.join("camera_frames.csv"))?;
+    let landmarks = read_landmarks(&truth_dir.join("landmarks.csv"))?;
+    let rig = run.rig();
+    let mut acc = [Acc::default(), Acc::default(), Acc::default()];
+    let mut unmatched = 0;
+    for f in run.frames() {
+        let Some(seq) = f.sequence else {
+            unmatched += 1;
+            continue;
+        };
+        let mut matched = false;
+        for sensor in 0..rig.sensors.len() {
+            let Some(truth) = frames.get(&(seq, sensor)) else {
+                continue;
+            };
+            matched = true;
+            let odometry = f.t_us.and_then(|t| run.graph().odometry_pose_at(t));
+            for (a, platform) in acc.iter_mut().zip([
+                f.online.map(|t| t.platform),
+                f.final_tag.map(|t| t.platform),
+                odometry,
+            ]) {
+                if let Some(p) = platform.and_then(|p| rig.sensor_pose(sensor, &p)) {
+                    a.add(&p, truth);
+                }
+            }
+        }
+        if !matched {
+            unmatched += 1;
+        }
+    }
+    let mut sq = 0.0;
+    let mut n = 0;
+    for (id, xy) in &landmarks {
+        if let Some(p) = run.graph().landmark(*id) {
+            sq += (p.x - xy[0]).powi(2) + (p.y - xy[1]).powi(2);
+            n += 1;
+        }
+    }
+    let [online, final_tags, odometry_only] = acc.map(|a| a.errors());
+    Ok(TruthReport {
+        online,
+        final_tags,
+        odometry_only,
+        landmarks: n,
+        landmark_rmse_m: if n > 0 { (sq / n as f64).sqrt() } else { 0.0 },
+        unmatched_frames: unmatched,
+    })
+}
+
+#[derive(Debug, Default, Clone, Copy)]
+struct Acc {
+    n: usize,
+    sq_pos: f64,
+    max_pos: f64,
+    sq_head: f64,
+    max_head: f64,
+}
+
+impl Acc {
+    fn add(&mut self, est: &SensorPose, truth: &TruePose) {
+        let d = (0..3)
+            .map(|i| (est.centre[i] - truth.centre[i]).powi(2))
+            .sum::<f64>()
+            .sqrt();
+        let h = est.rotation.angle_to(&truth.rotation).to_degrees();
+        self.n += 1;
+        self.sq_pos += d * d;
+        self.max_pos = self.max_pos.max(d);
+        self.sq_head += h * h;
+        self.max_head = self.max_head.max(h);
+    }
+
+    fn errors(&self) -> TagErrors {
+        if self.n == 0 {
+            return TagErrors::default();
+        }
+        let n = self.n as f64;
+        TagErrors {
+            n: self.n,
+            position_rmse_m: (self.sq_pos / n).sqrt(),
+            position_max_m: self.max_pos,
+            heading_rmse_deg: (self.sq_head / n).sqrt(),
+            heading_max_deg: self.max_head,
+        }
+    }
+}
+
+fn read_csv(path: &Path) -> Result<Vec<(usize, Vec<String>)>, TruthError> {
+    let text = std::fs::read_to_string(path).map_err(|e| TruthError {
+        path: path.display().to_string(),
+        line: 0,
+        message: e.to_string(),
+    })?;
+    Ok(text
+        .lines()
+        .enumerate()
+        .skip(1)
+        .filter(|(_, l)| !l.trim().is_empty())
+        .map(|(i, l)| (i + 1, l.split(',').map(|s| s.trim().to_owned()).collect()))
+        .collect())
+}
+
+fn field<T: std::str::FromStr>(
+    path: &Path,
+    line: usize,
+    fields: &[String],
+    k: usize,
+) -> Result<T, TruthError> {
+    fields
+        .get(k)
+        .and_then(|f| f.parse().ok())
+        .ok_or_else(|| TruthError {
+            path: path.display().to_string(),
+            line,
+            message: format!("field {} missing or malformed", k + 1),
+        })
+}
+
+/// `frame,sequence,sensor,t_exposure,t_arrival,x,y,z,qx,qy,qz,qw`, keyed by (sequence,
+/// sensor index).
+fn read_camera_truth(path: &Path) -> Result<HashMap<(u32, usize), TruePose>, TruthError> {
+    let mut out = HashMap::new();
+    for (line, f) in read_csv(path)? {
+        let seq: u32 = field(path, line, &f, 1)?;
+        let sensor: String = field(path, line, &f, 2)?;
+        let Some(sensor) = sensor
+            .strip_prefix('s')
+            .and_then(|s| s.parse::<usize>().ok())
+        else {
+            return Err(TruthError {
+                path: path.display().to_string(),
+                line,
+                message: format!("sensor `{sensor}` is not s0..s5"),
+            });
+        };
+        let v: Vec<f64> = (5..12)
+            .map(|k| field(path, line, &f, k))
+            .collect::<Result<_, _>>()?;
+        let rotation = UnitQuaternion::from_quaternion(Quaternion::new(v[6], v[3], v[4], v[5]));
+        out.insert(
+            (seq, sensor),
+            TruePose {
+                centre: [v[0], v[1], v[2]],
+                rotation,
+            },
+        );
+    }
+    Ok(out)
+}
+
+/// `id,x,y,z,nx,ny,nz`: id -> (x, y).
+fn read_landmarks(path: &Path) -> Result<HashMap<u32, [f64; 2]>, TruthError> {
+    let mut out = HashMap::new();
+    for (line, f) in read_csv(path)? {
+        out.insert(
+            field(path, line, &f, 0)?,
+            [field(path, line, &f, 1)?, field(path, line, &f, 2)?],
+        );
+    }
+    Ok(out)
+}
