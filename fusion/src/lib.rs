@@ -1,5 +1,7 @@
 //! truthcart fusion: scans and frames in, a geo-tagged image database out.
 pub mod camera;
+pub mod database;
+pub mod export;
 pub mod markers;
 pub mod odometry;
 pub mod simulation;

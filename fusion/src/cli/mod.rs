@@ -4,6 +4,7 @@ pub mod acquire;
 pub mod camera;
 pub mod config;
 pub mod control;
+pub mod export;
 pub mod lidar;
 pub mod markers;
 pub mod odometry;
@@ -44,6 +45,8 @@ pub enum Command {
         #[command(subcommand)]
         cmd: config::ConfigCommand,
     },
+    /// A run's geo-tagged image database as TUM (evo), a COLMAP text model, or CSV.
+    Export(export::ExportArgs),
     /// Inspect, decode and synthesise Velodyne captures.
     Lidar {
         #[command(subcommand)]
@@ -85,6 +88,7 @@ pub fn run(cli: Cli) -> anyhow::Result<ExitCode> {
         Command::Status(args) => control::run(::acquire::control::Request::Status, args),
         Command::Camera { cmd } => camera::run(cmd),
         Command::Config { cmd } => config::run(cmd),
+        Command::Export(args) => export::run(args),
         Command::Lidar { cmd } => lidar::run(cmd),
         Command::Markers { cmd } => markers::run(cmd),
         Command::Odometry(args) => odometry::run(args),

@@ -1,0 +1,89 @@
+//! The JPEG files a COLMAP model names (`s{sensor}/{frame_id:06}.jpg`), cut out of the run's
+//! frame store: the database only references images, so exporting them decodes each sensor
+//! image from its frame-store record and encodes it as a stand-alone colour JPEG.
+
+use std::path::Path;
+
+use config::camera::{BayerOrder, SensorId};
+use opencv::core::Mat;
+
+use super::colmap::image_name;
+use super::ExportError;
+use crate::camera::decode::encode_jpeg;
+use crate::camera::{BayerPattern, DecodeParams, Decoder};
+use crate::database::TaggedFrame;
+
+/// How to cut sensor images out of this run's frames: the Bayer layout and buffer order of
+/// the configuration the run was fused with, and for a reduced-resolution simulated run the
+/// plane size it recorded (as `truthcart camera extract` does).
+pub fn decode_params(cart: &config::Config) -> DecodeParams {
+    let bayer = match cart.camera.bayer_order {
+        BayerOrder::Rggb => BayerPattern::Rggb,
+        BayerOrder::Grbg => BayerPattern::Grbg,
+        BayerOrder::Gbrg => BayerPattern::Gbrg,
+        BayerOrder::Bggr => BayerPattern::Bggr,
+    };
+    let s0 = cart.camera.sensors.get(SensorId::S0);
+    let (w, h) = (s0.width as usize, s0.height as usize);
+    DecodeParams {
+        buffer_index: cart.camera.sensor_buffer_index,
+        bayer,
+        plane_size: ((w, h) != (hal::ladybug::SENSOR_WIDTH, hal::ladybug::SENSOR_HEIGHT))
+            .then_some((w / 2, h / 2)),
+    }
+}
+
+/// Writes one JPEG per tagged frame into `dir` from the frame store in `run_dir/camera`;
+/// returns the number written.
+pub fn export(
+    run_dir: &Path,
+    frames: &[TaggedFrame],
+    params: DecodeParams,
+    quality: u8,
+    dir: &Path,
+) -> Result<usize, ExportError> {
+    let store_dir = run_dir.join("camera");
+    let store = hal::record::FrameStore::open(&store_dir).map_err(|e| ExportError::Incomplete {
+        path: store_dir.clone(),
+        detail: format!("cannot open the frame store: {e}"),
+    })?;
+    let mut decoder = Decoder::new(params).map_err(|e| ExportError::Incomplete {
+        path: run_dir.join("fusion.sqlite"),
+        detail: format!("the run's decode parameters: {e}"),
+    })?;
+    let mut bgr = Mat::default();
+    for t in frames {
+        let (frame_id, sensor) = (t.frame.frame_id, t.frame.sensor);
+        let image_err = |detail: String| ExportError::Image {
+            frame_id,
+            sensor,
+            detail,
+        };
+        let record = usize::try_from(t.frame.store_record)
+            .map_err(|_| image_err(format!("record {} out of range", t.frame.store_record)))?;
+        let meta = store.meta(record).ok_or_else(|| {
+            image_err(format!(
+                "the frame store holds {} records, not record {record}",
+                store.len()
+            ))
+        })?;
+        let bytes = store
+            .frame_checked(record)
+            .map_err(|e| image_err(e.to_string()))?
+            .ok_or_else(|| image_err(format!("record {record} is missing")))?;
+        decoder
+            .bgr(bytes, meta.mode, usize::from(sensor), &mut bgr)
+            .map_err(|e| image_err(e.to_string()))?;
+        let jpeg = encode_jpeg(&bgr, quality).map_err(|e| image_err(e.to_string()))?;
+        let path = dir.join(image_name(sensor, frame_id));
+        let write_err = |source| ExportError::Write {
+            path: path.clone(),
+            source,
+        };
+        if let Some(parent) = path.parent() {
+            std::fs::create_dir_all(parent).map_err(write_err)?;
+        }
+        std::fs::write(&path, jpeg).map_err(write_err)?;
+    }
+    Ok(frames.len())
+}
