@@ -423,3 +423,145 @@ print(json.dumps({"images": images, "cameras": cameras, "points": points}))
         .collect();
     assert_eq!(got, [p[0] + 0.01, p[1], MARKER_HEIGHT_M]);
 }
+
+/// A flat colour per sensor, BGR, so a decoded image can be told apart and checked.
+fn sensor_colour(sensor: usize, frame_id: u64) -> [f64; 3] {
+    [
+        20.0 + 40.0 * sensor as f64,
+        100.0 + 50.0 * frame_id as f64,
+        200.0 - 30.0 * sensor as f64,
+    ]
+}
+
+#[test]
+fn colmap_images_are_cut_out_of_the_frame_store_under_the_model_names() {
+    use hal::ladybug::frame::ImageInfo;
+    use hal::ladybug::{Mode, SENSORS as HEAD_SENSORS, SENSOR_HEIGHT, SENSOR_WIDTH};
+    use hal::record::frame_store::RecordMeta;
+    use hal::record::FrameStoreWriter;
+    use opencv::core::{Mat, Scalar, CV_8UC3};
+    use opencv::prelude::*;
+
+    let dir = tempfile::tempdir().unwrap();
+    let run_dir = dir.path();
+    std::fs::create_dir(run_dir.join("camera")).unwrap();
+    let mut store = FrameStoreWriter::create(&run_dir.join("camera")).unwrap();
+    for frame_id in 0..2u64 {
+        let scenes: Vec<Mat> = (0..HEAD_SENSORS)
+            .map(|s| {
+                Mat::new_rows_cols_with_default(
+                    SENSOR_HEIGHT as i32,
+                    SENSOR_WIDTH as i32,
+                    CV_8UC3,
+                    {
+                        let [b, g, r] = sensor_colour(s, frame_id);
+                        Scalar::new(b, g, r, 0.0)
+                    },
+                )
+                .unwrap()
+            })
+            .collect();
+        let images: [Option<&Mat>; HEAD_SENSORS] = std::array::from_fn(|s| Some(&scenes[s]));
+        let info = ImageInfo {
+            version: 2,
+            sequence_id: frame_id as u32,
+            ..Default::default()
+        };
+        let mut bytes = Vec::new();
+        fusion::camera::encode::encode_frame(
+            &images,
+            &fusion::camera::DecodeParams::default(),
+            Mode::Jpeg,
+            90,
+            0,
+            &info,
+            &mut bytes,
+        )
+        .unwrap();
+        let meta = RecordMeta {
+            t_host_ns: t_ns(frame_id),
+            sequence: Some(frame_id as u32),
+            cycle_time: None,
+            mode: Mode::Jpeg,
+            dropped: 0,
+        };
+        store.append(&meta, &bytes).unwrap();
+    }
+    store.close().unwrap();
+
+    // The database of that run: sensors s1 and s4, frames 0 and 1 (records 0 and 1).
+    let mut db = Database::create(
+        &run_dir.join(FILE_NAME),
+        &RunInfo {
+            run_id: "images".into(),
+            started_utc: "2026-12-14T01:00:00Z".into(),
+            software_version: env!("CARGO_PKG_VERSION").into(),
+            config_toml: String::new(),
+            range_method: RangeMethod::AreaRat12,
+            extra: Vec::new(),
+        },
+    )
+    .unwrap();
+    let mut frames = Vec::new();
+    let mut poses = Vec::new();
+    for id in [SensorId::S1, SensorId::S4] {
+        let c = sensor_config(id);
+        let s = id.index() as u8;
+        db.insert_intrinsics(&IntrinsicsRow {
+            id: i64::from(s),
+            sensor: s,
+            intrinsics: Intrinsics::pinhole(c.width, c.height, c.fx, c.fy, c.cx, c.cy),
+        })
+        .unwrap();
+        let row = SensorRow::from_config(s, i64::from(s), &c);
+        db.insert_sensor(&row).unwrap();
+        for frame_id in 0..2u64 {
+            frames.push(FrameRow {
+                frame_id,
+                sensor: s,
+                t_host_ns: t_ns(frame_id),
+                t_camera_ns: None,
+                sequence: Some(frame_id as u32),
+                store_record: frame_id,
+            });
+            poses.push(FramePoseRow::compose(
+                frame_id,
+                s,
+                truth(frame_id),
+                None,
+                &row.platform_from_sensor,
+            ));
+        }
+    }
+    db.insert_tagged_frames(&frames, &poses).unwrap();
+    drop(db);
+
+    let model = run_dir.join("colmap");
+    let said = export(run_dir, "colmap", &model, &["--images", "--quality", "90"]);
+    assert!(said.contains("4 images"), "{said}");
+    for f in &frames {
+        let path = model.join(format!("s{}/{:06}.jpg", f.sensor, f.frame_id));
+        let image =
+            opencv::imgcodecs::imread(path.to_str().unwrap(), opencv::imgcodecs::IMREAD_COLOR)
+                .unwrap();
+        assert_eq!(
+            (image.cols(), image.rows()),
+            (SENSOR_WIDTH as i32, SENSOR_HEIGHT as i32),
+            "{}",
+            path.display()
+        );
+        let mean = opencv::core::mean(&image, &opencv::core::no_array()).unwrap();
+        let want = sensor_colour(usize::from(f.sensor), f.frame_id);
+        for c in 0..3 {
+            assert!(
+                (mean[c] - want[c]).abs() < 4.0,
+                "{}: mean {mean:?}, wrote {want:?}",
+                path.display()
+            );
+        }
+    }
+    assert!(
+        !model.join("s0").exists(),
+        "only the sensors the model names"
+    );
+}
