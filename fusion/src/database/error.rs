@@ -13,7 +13,10 @@ pub enum DatabaseError {
         source: rusqlite::Error,
     },
     /// `create` refuses to overwrite a run's database.
-    #[error("the database {} already exists: a run's database is never overwritten", path.display())]
+    #[error(
+        "the database {} already exists: a run's database is never overwritten",
+        path.display()
+    )]
     AlreadyExists { path: PathBuf },
     /// The file was written by another layout version.
     #[error(

@@ -13,7 +13,8 @@
 //! - Rotations are unit quaternions `(qx, qy, qz, qw)`, Hamilton convention, rotating vectors of
 //!   the child frame into the parent (`v_E = R_E_S * v_S`).
 //! - Planar covariances are the smoother's marginals in Pose2 tangent coordinates
-//!   `(x, y, theta)` (m², m·rad, rad²), stored as the six entries of the symmetric 3x3 matrix:
+//!   `(x, y, theta)` (m², m·rad, rad²) of its chart `pose · Exp(xi)`, i.e. in the platform's
+//!   own axes (GTSAM's convention), stored as the six entries of the symmetric 3x3 matrix:
 //!   `cov_xx, cov_xy, cov_xt, cov_yy, cov_yt, cov_tt` (`t` = theta). NULL when the estimator
 //!   gave none.
 //!
@@ -21,8 +22,8 @@
 //!
 //! - `run_meta(key, value)`: what the run was. Keys written by [`super::Database::create`]:
 //!   `schema_version`, `run_id`, `started_utc` (RFC 3339), `software_version`, `config_toml`
-//!   (the whole configuration the fusion ran with), `range_method` (`area_rat12` or `pnp`, as in `[markers] range_method`); any
-//!   other key a tool adds with `set_meta`.
+//!   (the whole configuration the fusion ran with), `range_method` (`area_rat12` or `pnp`,
+//!   as in `[markers] range_method`); any other key a tool adds with `set_meta`.
 //! - `intrinsics(id, sensor, model, width, height, fx, fy, cx, cy, k1, k2, p1, p2, k3)`: one
 //!   calibration of one sensor for the image size stored (`width`, `height`, pixels), pinhole
 //!   `fx fy cx cy` in pixels with OpenCV's pixel-centre convention (the centre of the top-left
@@ -55,9 +56,9 @@
 //!   range_method, area_px, pnp_range_m, centre_x, centre_y, corner0_x .. corner3_y)`: one
 //!   marker measurement per pass (`pass` counts from 0): bearing in P (radians,
 //!   counter-clockwise from x), range used by the factor (metres) and the method that gave it
-//!   (`area_rat12` or `pnp`, as in `[markers] range_method`), the marker's pixel area (px²), the PnP range for comparison (NULL if
-//!   PnP failed), the marker centre and the four corners in OpenCV's order (pixels of the
-//!   rectified image).
+//!   (`area_rat12` or `pnp`), the marker's pixel area (px²), the PnP range for comparison
+//!   (NULL if PnP failed), the marker centre and the four corners in OpenCV's order (pixels
+//!   of the rectified image).
 //! - `gaps(kind, t_start_ns, t_end_ns, detail)`: a stretch the run lacks: `camera` (no frames),
 //!   `lidar` (no scans) or `clock_jump` (a sensor clock jumped; start = end = where), with a
 //!   sentence for people.

@@ -75,7 +75,7 @@ impl Database {
             .transaction()
             .map_err(DatabaseError::sql("run_meta", "begin create"))?;
         tx.execute_batch(&schema::ddl())
-            .map_err(DatabaseError::sql("*", "create tables"))?;
+            .map_err(DatabaseError::sql("(all)", "create tables"))?;
         let mut meta = vec![
             (SCHEMA_VERSION_KEY.to_string(), SCHEMA_VERSION.to_string()),
             ("run_id".to_string(), run.run_id.clone()),
