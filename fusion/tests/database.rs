@@ -456,3 +456,19 @@ fn the_final_retag_is_all_or_nothing() {
         second.platform_poses
     );
 }
+
+#[test]
+fn a_sqlite_file_that_is_not_a_run_database_is_refused_saying_so() {
+    let dir = tempfile::tempdir().unwrap();
+    let path = dir.path().join("other.sqlite");
+    rusqlite::Connection::open(&path)
+        .unwrap()
+        .execute_batch("CREATE TABLE t (x INTEGER)")
+        .unwrap();
+    let err = Database::open(&path).unwrap_err();
+    assert!(
+        matches!(err, DatabaseError::SchemaVersion { found: None, .. }),
+        "{err}"
+    );
+    assert!(err.to_string().contains("not a truthcart"), "{err}");
+}

@@ -565,3 +565,21 @@ fn colmap_images_are_cut_out_of_the_frame_store_under_the_model_names() {
         "only the sensors the model names"
     );
 }
+
+#[test]
+fn a_run_directory_without_a_database_fails_naming_the_file() {
+    let dir = tempfile::tempdir().unwrap();
+    let out = Command::new(env!("CARGO_BIN_EXE_truthcart"))
+        .arg("export")
+        .arg(dir.path())
+        .args(["--format", "tum", "--out"])
+        .arg(dir.path().join("out"))
+        .output()
+        .unwrap();
+    assert!(!out.status.success());
+    let stderr = String::from_utf8_lossy(&out.stderr);
+    assert!(
+        stderr.contains("cannot open the database") && stderr.contains("fusion.sqlite"),
+        "{stderr}"
+    );
+}

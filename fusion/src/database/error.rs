@@ -18,10 +18,14 @@ pub enum DatabaseError {
         path.display()
     )]
     AlreadyExists { path: PathBuf },
-    /// The file was written by another layout version.
+    /// The file was written by another layout version, or is not a truthcart database.
     #[error(
-        "the database {} has schema version {found:?}, this truthcart reads version {expected}",
-        path.display()
+        "the database {} has {}, this truthcart reads schema version {expected}",
+        path.display(),
+        match found {
+            Some(v) => format!("schema version {v}"),
+            None => "no schema version (not a truthcart fusion.sqlite?)".to_string(),
+        }
     )]
     SchemaVersion {
         path: PathBuf,
