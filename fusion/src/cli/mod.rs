@@ -5,6 +5,7 @@ pub mod camera;
 pub mod config;
 pub mod control;
 pub mod demo;
+pub mod export;
 pub mod fuse;
 pub mod lidar;
 pub mod markers;
@@ -50,6 +51,8 @@ pub enum Command {
     Demo(demo::DemoArgs),
     /// The fusion process: odometry, marker keyframes, the smoother, every frame geo-tagged.
     Fuse(fuse::FuseArgs),
+    /// A run's geo-tagged image database as TUM (evo), a COLMAP text model, or CSV.
+    Export(export::ExportArgs),
     /// Inspect, decode and synthesise Velodyne captures.
     Lidar {
         #[command(subcommand)]
@@ -93,6 +96,7 @@ pub fn run(cli: Cli) -> anyhow::Result<ExitCode> {
         Command::Config { cmd } => config::run(cmd),
         Command::Demo(args) => demo::run(args),
         Command::Fuse(args) => fuse::run(args),
+        Command::Export(args) => export::run(args),
         Command::Lidar { cmd } => lidar::run(cmd),
         Command::Markers { cmd } => markers::run(cmd),
         Command::Odometry(args) => odometry::run(args),
