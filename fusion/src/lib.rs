@@ -1,4 +1,5 @@
 //! truthcart fusion: scans and frames in, a geo-tagged image database out.
+pub mod calibrate;
 pub mod camera;
 pub mod markers;
 pub mod odometry;

@@ -1,6 +1,7 @@
 //! Command-line front end: argument parsing and dispatch to the library crates.
 
 pub mod acquire;
+pub mod calibrate;
 pub mod camera;
 pub mod config;
 pub mod control;
@@ -34,6 +35,11 @@ pub enum Command {
     Stop(control::ControlArgs),
     /// The running daemon's state per sensor (--json: the stable format).
     Status(control::ControlArgs),
+    /// Fit the models measurements go through (the marker area-to-range model).
+    Calibrate {
+        #[command(subcommand)]
+        cmd: calibrate::CalibrateCommand,
+    },
     /// The Ladybug3 on the IEEE-1394 bus, and images out of its recordings.
     Camera {
         #[command(subcommand)]
@@ -83,6 +89,7 @@ pub fn run(cli: Cli) -> anyhow::Result<ExitCode> {
         Command::Start(args) => control::run(::acquire::control::Request::Start, args),
         Command::Stop(args) => control::run(::acquire::control::Request::Stop, args),
         Command::Status(args) => control::run(::acquire::control::Request::Status, args),
+        Command::Calibrate { cmd } => calibrate::run(cmd),
         Command::Camera { cmd } => camera::run(cmd),
         Command::Config { cmd } => config::run(cmd),
         Command::Lidar { cmd } => lidar::run(cmd),
