@@ -327,6 +327,51 @@ fn simulated_marker_images_calibrate_end_to_end() {
         assert!((a - b).abs() <= 1e-3 * b.abs(), "{c_images:?} vs {c:?}");
     }
 
+    // An image without a marker is reported and skipped; --verify reports the held-out
+    // Gaussian of the best model.
+    let blank = opencv::core::Mat::new_rows_cols_with_default(
+        120,
+        160,
+        opencv::core::CV_8UC3,
+        opencv::core::Scalar::all(255.0),
+    )
+    .unwrap();
+    let blank_path = train.join("blank.png");
+    assert!(opencv::imgcodecs::imwrite(
+        blank_path.to_str().unwrap(),
+        &blank,
+        &opencv::core::Vector::new()
+    )
+    .unwrap());
+    let list = train.join("images.csv");
+    let listed = std::fs::read_to_string(&list).unwrap();
+    write(&list, &format!("{listed}blank.png,5.0\n"));
+    let out = run_ok(
+        truthcart()
+            .args(["calibrate", "range", "--json", "--images"])
+            .arg(&train)
+            .arg("--verify")
+            .arg(verify.join("range.csv")),
+    );
+    let err = String::from_utf8_lossy(&out.stderr);
+    assert!(err.contains("blank.png (5 m): no marker detected"), "{err}");
+    assert!(err.contains("marker measured in 13 of 14 images"), "{err}");
+    let verified: serde_json::Value = serde_json::from_slice(&out.stdout).unwrap();
+    assert_eq!(verified["n"], 13);
+    assert_eq!(verified["verify"]["model"], best.as_str());
+    assert_eq!(verified["verify"]["n"], 7);
+    let residuals: Vec<f64> = verified["verify"]["residuals_m"]
+        .as_array()
+        .unwrap()
+        .iter()
+        .map(|v| v.as_f64().unwrap())
+        .collect();
+    let mu = residuals.iter().sum::<f64>() / 7.0;
+    let sigma = (residuals.iter().map(|r| (r - mu).powi(2)).sum::<f64>() / 6.0).sqrt();
+    assert!((verified["verify"]["mu_m"].as_f64().unwrap() - mu).abs() <= 1e-12);
+    assert!((verified["verify"]["sigma_m"].as_f64().unwrap() - sigma).abs() <= 1e-12);
+    assert!(sigma > 0.0 && sigma <= HELD_OUT_BOUND_M, "sigma {sigma}");
+
     // The configuration accepts the printed section, with the verified noise model.
     let out = run_ok(
         truthcart()

@@ -77,16 +77,17 @@ fn range(args: RangeArgs) -> anyhow::Result<ExitCode> {
                 .join("; ")
         );
     };
-    let held_out = match &args.verify {
-        Some(path) => Some(calibrate::read_range_csv(path)?),
-        None => None,
-    };
-    let verification = match &held_out {
-        Some(pairs) => Some(
+    let held_out = args
+        .verify
+        .as_deref()
+        .map(calibrate::read_range_csv)
+        .transpose()?;
+    let verification = match (&held_out, args.verify.as_deref()) {
+        (Some(pairs), Some(path)) => Some(
             calibrate::verify(best, pairs)
-                .with_context(|| format!("--verify {}: no pairs", display(&args.verify)))?,
+                .with_context(|| format!("--verify {}: no pairs", path.display()))?,
         ),
-        None => None,
+        _ => None,
     };
     let mut out = std::io::stdout().lock();
     if args.write_config {
@@ -116,11 +117,6 @@ fn range(args: RangeArgs) -> anyhow::Result<ExitCode> {
     }
     out.flush()?;
     Ok(ExitCode::SUCCESS)
-}
-
-fn display(path: &Option<PathBuf>) -> String {
-    path.as_deref()
-        .map_or_else(String::new, |p| p.display().to_string())
 }
 
 fn load_samples(args: &RangeArgs) -> anyhow::Result<Vec<RangeSample>> {
