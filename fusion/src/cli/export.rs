@@ -69,7 +69,11 @@ pub fn run(args: ExportArgs) -> anyhow::Result<ExitCode> {
     match args.format {
         FormatArg::Tum => {
             let poses = db.platform_poses(source)?;
-            let n = tum::export(&args.out, &poses)?;
+            let height = db
+                .meta("platform_height_m")?
+                .and_then(|v| v.parse::<f64>().ok())
+                .unwrap_or(0.0);
+            let n = tum::export(&args.out, &poses, height)?;
             println!(
                 "{n} platform poses (source: {source}) -> {out}/{}",
                 tum::FILE_NAME

@@ -12,8 +12,28 @@ use serde::Serialize;
 
 use fusion::fuse::offline::feed_run_dir;
 use fusion::fuse::setup::setup_from_config;
-use fusion::fuse::truth::{compare, TruthReport};
+use fusion::fuse::store::RunDatabase;
+use fusion::fuse::truth::{compare, write_truth_tum, TruthReport};
 use fusion::fuse::FusionRun;
+
+/// How often the database receives what the run added: a crash loses at most this much.
+const FLUSH_INTERVAL: std::time::Duration = std::time::Duration::from_secs(1);
+
+/// "passes: markers" histogram, e.g. `3 passes: 24 markers` (one keyframe per pass).
+fn keyframes_per_marker(fusion: &FusionRun) -> String {
+    let mut per: std::collections::BTreeMap<u32, u32> = std::collections::BTreeMap::new();
+    for k in fusion.keyframes() {
+        *per.entry(k.marker).or_default() += 1;
+    }
+    let mut hist: std::collections::BTreeMap<u32, u32> = std::collections::BTreeMap::new();
+    for n in per.values() {
+        *hist.entry(*n).or_default() += 1;
+    }
+    hist.iter()
+        .map(|(k, n)| format!("{k} keyframes: {n} markers"))
+        .collect::<Vec<_>>()
+        .join(", ")
+}
 
 /// `truthcart fuse --run RUN_DIR` (offline) or `truthcart fuse --config FILE` (live).
 #[derive(Debug, Args)]
@@ -34,6 +54,9 @@ pub struct FuseArgs {
     /// fusion.graph in the run directory.
     #[arg(long)]
     graph: Option<PathBuf>,
+    /// Replace an existing database of the run (offline re-processing).
+    #[arg(long)]
+    force: bool,
     /// Print one JSON object instead of the text summary.
     #[arg(long)]
     json: bool,
@@ -51,7 +74,9 @@ struct Summary {
     landmarks: usize,
     keyframes: usize,
     keyframes_in_graph: usize,
+    keyframes_per_marker: String,
     gaps: usize,
+    database: String,
     batch_initial_error: f64,
     batch_final_error: f64,
     batch_iterations: usize,
@@ -60,6 +85,9 @@ struct Summary {
     markers_s: f64,
     smoother_s: f64,
     tagging_s: f64,
+    database_s: f64,
+    subscriber_dropped_packets: u64,
+    subscriber_dropped_frames: u64,
     truth: Option<TruthReport>,
 }
 
@@ -78,10 +106,31 @@ pub fn run(args: FuseArgs) -> anyhow::Result<ExitCode> {
     }
     let base = config_path.parent().unwrap_or(Path::new(".")).to_owned();
     let setup = setup_from_config(&cfg, &base)?;
+    let db_path = run_dir.join(fusion::database::FILE_NAME);
+    if args.force && db_path.exists() {
+        for ext in ["", "-wal", "-shm"] {
+            let _ = std::fs::remove_file(format!("{}{ext}", db_path.display()));
+        }
+    }
+    let mut db = RunDatabase::create(&run_dir, &cfg, &setup.survey)?;
     let mut fusion = FusionRun::new(setup.fuse)?;
     let t0 = Instant::now();
-    let stats = feed_run_dir(&run_dir, &mut fusion, |_, _| {})?;
+    let mut next_flush = Instant::now() + FLUSH_INTERVAL;
+    let mut flush_error = None;
+    let stats = feed_run_dir(&run_dir, &mut fusion, |run, _| {
+        if Instant::now() >= next_flush && flush_error.is_none() {
+            next_flush = Instant::now() + FLUSH_INTERVAL;
+            if let Err(e) = db.flush(run) {
+                flush_error = Some(e);
+            }
+        }
+    })?;
+    if let Some(e) = flush_error {
+        return Err(e).context("writing the database");
+    }
     let finish = fusion.finish()?;
+    db.write_final(&mut fusion)
+        .context("writing the final estimate")?;
     let wall_s = t0.elapsed().as_secs_f64();
     let graph_path = args
         .graph
@@ -89,7 +138,11 @@ pub fn run(args: FuseArgs) -> anyhow::Result<ExitCode> {
         .unwrap_or_else(|| run_dir.join("fusion.graph"));
     write_graph(&fusion, &graph_path)?;
     let truth = match &args.truth {
-        Some(dir) => Some(compare(&fusion, dir)?),
+        Some(dir) => {
+            let tum = run_dir.join("truth_platform.tum");
+            write_truth_tum(&fusion, dir, &tum, cfg.fusion.platform_height_m)?;
+            Some(compare(&fusion, dir)?)
+        }
         None => None,
     };
     let t = fusion.times;
@@ -121,7 +174,9 @@ pub fn run(args: FuseArgs) -> anyhow::Result<ExitCode> {
                 )
             })
             .count(),
+        keyframes_per_marker: keyframes_per_marker(&fusion),
         gaps: fusion.gaps().len(),
+        database: db.path().display().to_string(),
         batch_initial_error: finish.batch_initial_error,
         batch_final_error: finish.batch_final_error,
         batch_iterations: finish.batch_iterations,
@@ -130,6 +185,9 @@ pub fn run(args: FuseArgs) -> anyhow::Result<ExitCode> {
         markers_s: t.markers.as_secs_f64(),
         smoother_s: t.smoother.as_secs_f64(),
         tagging_s: t.tagging.as_secs_f64(),
+        database_s: db.time.as_secs_f64(),
+        subscriber_dropped_packets: 0,
+        subscriber_dropped_frames: 0,
         truth,
     };
     if args.json {

@@ -1,6 +1,7 @@
 //! The platform trajectory as a TUM RGB-D file (`platform.tum`), the format evo reads:
 //! one line `t x y z qx qy qz qw` per pose, `t` in seconds of the host timeline, the pose of
-//! the platform in the environment frame (planar: z = 0, yaw about z).
+//! the platform in the environment frame (planar: yaw about z; z = the platform's height,
+//! run metadata `platform_height_m`, 0 when the run does not record one).
 
 use std::io::Write;
 use std::path::Path;
@@ -13,10 +14,15 @@ use crate::database::PlatformPoseRow;
 pub const FILE_NAME: &str = "platform.tum";
 
 /// Writes one TUM line per pose; nanosecond times keep all their digits.
-pub fn write_trajectory(w: &mut impl Write, poses: &[PlatformPoseRow]) -> std::io::Result<()> {
+pub fn write_trajectory(
+    w: &mut impl Write,
+    poses: &[PlatformPoseRow],
+    platform_height_m: f64,
+) -> std::io::Result<()> {
     for p in poses {
         let iso = environment_from_platform(&p.pose);
-        let t = iso.translation.vector;
+        let mut t = iso.translation.vector;
+        t.z += platform_height_m;
         let q = iso.rotation.quaternion();
         writeln!(
             w,
@@ -36,7 +42,13 @@ pub fn write_trajectory(w: &mut impl Write, poses: &[PlatformPoseRow]) -> std::i
 }
 
 /// Writes `dir/platform.tum`; returns the number of poses.
-pub fn export(dir: &Path, poses: &[PlatformPoseRow]) -> Result<usize, ExportError> {
-    write_file(&dir.join(FILE_NAME), |w| write_trajectory(w, poses))?;
+pub fn export(
+    dir: &Path,
+    poses: &[PlatformPoseRow],
+    platform_height_m: f64,
+) -> Result<usize, ExportError> {
+    write_file(&dir.join(FILE_NAME), |w| {
+        write_trajectory(w, poses, platform_height_m)
+    })?;
     Ok(poses.len())
 }

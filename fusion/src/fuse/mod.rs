@@ -17,6 +17,7 @@ pub mod lidar;
 pub mod offline;
 pub mod run;
 pub mod setup;
+pub mod store;
 pub mod survey;
 pub mod truth;
 

@@ -105,6 +105,123 @@ pub fn compare(run: &FusionRun, truth_dir: &Path) -> Result<TruthReport, TruthEr
     })
 }
 
+/// Writes the simulator's true platform trajectory at the run's smoother poses, on the run's
+/// own host timeline (TUM, `t x y z qx qy qz qw`), so evo can compare an export of the run's
+/// database (`platform.tum`) with the truth: a replay re-stamps everything on arrival, so the
+/// truth's times are mapped by a line fitted through the frames' (arrival here, arrival in
+/// the simulation) pairs, matched by camera sequence id. Returns the poses written.
+pub fn write_truth_tum(
+    run: &FusionRun,
+    truth_dir: &Path,
+    path: &Path,
+    platform_height_m: f64,
+) -> Result<usize, TruthError> {
+    let err = |message: String| TruthError {
+        path: path.display().to_string(),
+        line: 0,
+        message,
+    };
+    let arrivals = read_arrivals(&truth_dir.join("camera_frames.csv"))?;
+    let pairs: Vec<(f64, f64)> = run
+        .frames()
+        .iter()
+        .filter_map(|f| {
+            let sim = arrivals.get(&f.sequence?)?;
+            Some((f.t_host_ns as f64 * 1e-9, *sim))
+        })
+        .collect();
+    if pairs.len() < 2 {
+        return Err(err("fewer than two frames match the truth".to_owned()));
+    }
+    // Least squares sim = a + b * (host - host0), centred for precision.
+    let (h0, s0) = pairs[0];
+    let n = pairs.len() as f64;
+    let (mut sx, mut sy, mut sxx, mut sxy) = (0.0, 0.0, 0.0, 0.0);
+    for (h, s) in &pairs {
+        let (x, y) = (h - h0, s - s0);
+        sx += x;
+        sy += y;
+        sxx += x * x;
+        sxy += x * y;
+    }
+    let b = (sxy - sx * sy / n) / (sxx - sx * sx / n);
+    let a = (sy - b * sx) / n;
+    let trajectory = read_tum(&truth_dir.join("platform.tum"))?;
+    let mut out = String::new();
+    let mut written = 0;
+    for p in run.poses() {
+        let host_s = p.t_host_ns as f64 * 1e-9;
+        let sim_s = s0 + a + b * (host_s - h0);
+        let Some([x, y, _z, yaw]) = interpolate_tum(&trajectory, sim_s) else {
+            continue;
+        };
+        let (sz, cz) = (yaw / 2.0).sin_cos();
+        out.push_str(&format!(
+            "{}.{:09} {x:.9} {y:.9} {platform_height_m:.9} 0 0 {sz:.12} {cz:.12}\n",
+            p.t_host_ns / 1_000_000_000,
+            p.t_host_ns % 1_000_000_000
+        ));
+        written += 1;
+    }
+    std::fs::write(path, out).map_err(|e| err(e.to_string()))?;
+    Ok(written)
+}
+
+/// sequence -> arrival time in the simulation, seconds.
+fn read_arrivals(path: &Path) -> Result<HashMap<u32, f64>, TruthError> {
+    let mut out = HashMap::new();
+    for (line, f) in read_csv(path)? {
+        out.insert(field(path, line, &f, 1)?, field(path, line, &f, 4)?);
+    }
+    Ok(out)
+}
+
+/// `t x y z qx qy qz qw` lines -> (t, [x, y, z, yaw]) (yaw from a z-axis quaternion).
+fn read_tum(path: &Path) -> Result<Vec<(f64, [f64; 4])>, TruthError> {
+    let text = std::fs::read_to_string(path).map_err(|e| TruthError {
+        path: path.display().to_string(),
+        line: 0,
+        message: e.to_string(),
+    })?;
+    let mut out = Vec::new();
+    for (i, l) in text.lines().enumerate() {
+        if l.starts_with('#') || l.trim().is_empty() {
+            continue;
+        }
+        let v: Vec<f64> = l
+            .split_whitespace()
+            .filter_map(|x| x.parse().ok())
+            .collect();
+        if v.len() != 8 {
+            return Err(TruthError {
+                path: path.display().to_string(),
+                line: i + 1,
+                message: "expected 8 numbers".to_owned(),
+            });
+        }
+        let yaw = 2.0 * v[6].atan2(v[7]);
+        out.push((v[0], [v[1], v[2], v[3], yaw]));
+    }
+    Ok(out)
+}
+
+fn interpolate_tum(t: &[(f64, [f64; 4])], at: f64) -> Option<[f64; 4]> {
+    let i = t.partition_point(|(ti, _)| *ti < at);
+    if i == 0 || i >= t.len() {
+        return None;
+    }
+    let ((ta, a), (tb, b)) = (t[i - 1], t[i]);
+    let f = (at - ta) / (tb - ta);
+    let dyaw = (b[3] - a[3] + std::f64::consts::PI).rem_euclid(std::f64::consts::TAU)
+        - std::f64::consts::PI;
+    Some([
+        a[0] + f * (b[0] - a[0]),
+        a[1] + f * (b[1] - a[1]),
+        a[2] + f * (b[2] - a[2]),
+        a[3] + f * dyaw,
+    ])
+}
+
 #[derive(Debug, Default, Clone, Copy)]
 struct Acc {
     n: usize,
