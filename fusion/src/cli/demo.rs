@@ -108,8 +108,12 @@ fn log_file(path: &Path) -> anyhow::Result<Stdio> {
     ))
 }
 
+/// The daemon's status object (`{"ok":true,"status":STATUS}` -> STATUS).
 fn status(socket: &Path) -> Option<Value> {
-    client::request(socket, Request::Status, Duration::from_secs(5)).ok()
+    client::request(socket, Request::Status, Duration::from_secs(5))
+        .ok()
+        .map(|mut r| r["status"].take())
+        .filter(|s| !s.is_null())
 }
 
 pub fn run(mut args: DemoArgs) -> anyhow::Result<ExitCode> {

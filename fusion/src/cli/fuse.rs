@@ -10,6 +10,7 @@ use anyhow::Context;
 use clap::Args;
 use serde::Serialize;
 
+use fusion::fuse::live::run_live;
 use fusion::fuse::offline::feed_run_dir;
 use fusion::fuse::setup::setup_from_config;
 use fusion::fuse::store::RunDatabase;
@@ -54,6 +55,12 @@ pub struct FuseArgs {
     /// fusion.graph in the run directory.
     #[arg(long)]
     graph: Option<PathBuf>,
+    /// Directory of the daemon's control socket (default: from ipc.control_socket).
+    #[arg(long)]
+    runtime_dir: Option<PathBuf>,
+    /// Create this file once subscribed (for scripts that must not start streaming before).
+    #[arg(long)]
+    ready_file: Option<PathBuf>,
     /// Replace an existing database of the run (offline re-processing).
     #[arg(long)]
     force: bool,
@@ -92,13 +99,13 @@ struct Summary {
 }
 
 pub fn run(args: FuseArgs) -> anyhow::Result<ExitCode> {
-    let Some(run_dir) = args.run.clone() else {
-        anyhow::bail!("live fusion needs the iceoryx2 services (not built yet): use --run RUN_DIR");
+    // Signals first, before any thread exists (they inherit the mask).
+    let stop = acquire::ipc::termination::termination_flag().context("signal handling")?;
+    let config_path = match (&args.config, &args.run) {
+        (Some(c), _) => c.clone(),
+        (None, Some(run)) => run.join("run.toml"),
+        (None, None) => anyhow::bail!("live fusion needs --config FILE (the daemon's)"),
     };
-    let config_path = args
-        .config
-        .clone()
-        .unwrap_or_else(|| run_dir.join("run.toml"));
     let mut cfg = config::Config::load(&config_path).map_err(|e| anyhow::anyhow!("{e}"))?;
     if let Some(s) = &args.survey {
         cfg.markers.landmarks =
@@ -106,55 +113,99 @@ pub fn run(args: FuseArgs) -> anyhow::Result<ExitCode> {
     }
     let base = config_path.parent().unwrap_or(Path::new(".")).to_owned();
     let setup = setup_from_config(&cfg, &base)?;
-    let db_path = run_dir.join(fusion::database::FILE_NAME);
-    if args.force && db_path.exists() {
-        for ext in ["", "-wal", "-shm"] {
-            let _ = std::fs::remove_file(format!("{}{ext}", db_path.display()));
-        }
-    }
-    let mut db = RunDatabase::create(&run_dir, &cfg, &setup.survey)?;
+    let survey = setup.survey.clone();
     let mut fusion = FusionRun::new(setup.fuse)?;
     let t0 = Instant::now();
-    let mut next_flush = Instant::now() + FLUSH_INTERVAL;
-    let mut flush_error = None;
-    let stats = feed_run_dir(&run_dir, &mut fusion, |run, _| {
-        if Instant::now() >= next_flush && flush_error.is_none() {
-            next_flush = Instant::now() + FLUSH_INTERVAL;
-            if let Err(e) = db.flush(run) {
-                flush_error = Some(e);
+    let (run_dir, database, database_s, datagrams, frames, dropped) = match &args.run {
+        Some(run_dir) => {
+            let db_path = run_dir.join(fusion::database::FILE_NAME);
+            if args.force && db_path.exists() {
+                for ext in ["", "-wal", "-shm"] {
+                    let _ = std::fs::remove_file(format!("{}{ext}", db_path.display()));
+                }
             }
+            let mut db = RunDatabase::create(run_dir, &cfg, &survey)?;
+            let mut next_flush = Instant::now() + FLUSH_INTERVAL;
+            let mut flush_error = None;
+            let stats = feed_run_dir(run_dir, &mut fusion, |run, _| {
+                if Instant::now() >= next_flush && flush_error.is_none() {
+                    next_flush = Instant::now() + FLUSH_INTERVAL;
+                    if let Err(e) = db.flush(run) {
+                        flush_error = Some(e);
+                    }
+                }
+            })?;
+            if let Some(e) = flush_error {
+                return Err(e).context("writing the database");
+            }
+            let finish = fusion.finish()?;
+            db.write_final(&mut fusion)
+                .context("writing the final estimate")?;
+            (
+                Some(run_dir.clone()),
+                db.path().display().to_string(),
+                db.time.as_secs_f64(),
+                stats.datagrams,
+                stats.frames,
+                (finish, 0, 0),
+            )
         }
-    })?;
-    if let Some(e) = flush_error {
-        return Err(e).context("writing the database");
-    }
-    let finish = fusion.finish()?;
-    db.write_final(&mut fusion)
-        .context("writing the final estimate")?;
+        None => {
+            let socket = acquire::control::socket_path(
+                args.runtime_dir.as_deref(),
+                Some(&cfg.ipc.control_socket),
+            );
+            let report = run_live(
+                &cfg,
+                &socket,
+                &survey,
+                &mut fusion,
+                &stop,
+                args.ready_file.as_deref(),
+            )?;
+            log::info!("fusion ended: {}", report.stopped_by);
+            let database = report
+                .run_dir
+                .as_ref()
+                .map(|d| d.join(fusion::database::FILE_NAME).display().to_string())
+                .unwrap_or_default();
+            (
+                report.run_dir.clone(),
+                database,
+                report.database_s,
+                report.datagrams,
+                report.frames,
+                (
+                    report.finish,
+                    report.lidar.dropped_items + report.lidar.items_before_first,
+                    report.camera.dropped_items + report.camera.items_before_first,
+                ),
+            )
+        }
+    };
+    let (finish, dropped_packets, dropped_frames) = dropped;
     let wall_s = t0.elapsed().as_secs_f64();
-    let graph_path = args
-        .graph
-        .clone()
-        .unwrap_or_else(|| run_dir.join("fusion.graph"));
-    write_graph(&fusion, &graph_path)?;
-    let truth = match &args.truth {
-        Some(dir) => {
+    let truth = match (&args.truth, &run_dir) {
+        (Some(dir), Some(run_dir)) => {
             let tum = run_dir.join("truth_platform.tum");
             write_truth_tum(&fusion, dir, &tum, cfg.fusion.platform_height_m)?;
             Some(compare(&fusion, dir)?)
         }
-        None => None,
+        _ => None,
     };
+    if let Some(run_dir) = &run_dir {
+        let graph_path = args
+            .graph
+            .clone()
+            .unwrap_or_else(|| run_dir.join("fusion.graph"));
+        write_graph(&fusion, &graph_path)?;
+    }
     let t = fusion.times;
     let summary = Summary {
-        datagrams: stats.datagrams,
+        datagrams,
         malformed_datagrams: fusion.lidar().malformed.total(),
-        frames: stats.frames,
-        frames_tagged_online: fusion
-            .frames()
-            .iter()
-            .filter(|f| f.online.is_some())
-            .count(),
+        frames,
+        frames_tagged_online: fusion.frames().iter().filter(|f| f.online.is_some()).count(),
         frames_tagged_final: fusion
             .frames()
             .iter()
@@ -176,7 +227,7 @@ pub fn run(args: FuseArgs) -> anyhow::Result<ExitCode> {
             .count(),
         keyframes_per_marker: keyframes_per_marker(&fusion),
         gaps: fusion.gaps().len(),
-        database: db.path().display().to_string(),
+        database,
         batch_initial_error: finish.batch_initial_error,
         batch_final_error: finish.batch_final_error,
         batch_iterations: finish.batch_iterations,
@@ -185,9 +236,9 @@ pub fn run(args: FuseArgs) -> anyhow::Result<ExitCode> {
         markers_s: t.markers.as_secs_f64(),
         smoother_s: t.smoother.as_secs_f64(),
         tagging_s: t.tagging.as_secs_f64(),
-        database_s: db.time.as_secs_f64(),
-        subscriber_dropped_packets: 0,
-        subscriber_dropped_frames: 0,
+        database_s,
+        subscriber_dropped_packets: dropped_packets,
+        subscriber_dropped_frames: dropped_frames,
         truth,
     };
     if args.json {

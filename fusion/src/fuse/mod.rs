@@ -14,6 +14,7 @@ pub mod camera;
 pub mod geotag;
 pub mod graph;
 pub mod lidar;
+pub mod live;
 pub mod offline;
 pub mod run;
 pub mod setup;
