@@ -4,7 +4,9 @@
 //!
 //! ```text
 //!  lidar-receive ─ring─> lidar-writer ──> lidar.pcap         (recording)
+//!                             └─────────> <prefix>/lidar/packets (iceoryx2, always)
 //!  camera ──────────────────────────────> camera/ frame store (recording)
+//!        └──────────────────────────────> <prefix>/camera/frames (iceoryx2, always)
 //!  control (+ one thread per connection) ──requests──> supervisor (this thread)
 //!  signals (sigwait) ──flag──> supervisor: stop the run, flush, sync, exit 0
 //! ```
@@ -14,8 +16,13 @@
 //! writer thread gave up on (full disk), syncs the events log and, under a systemd watchdog,
 //! pings `WATCHDOG=1` only if the LIDAR writer thread made progress since the last ping (so a
 //! stuck writer gets the daemon restarted). SIGTERM and SIGINT are blocked in every thread
-//! and taken by one thread with `sigwait`: the one signal owner (iceoryx2, when it comes,
-//! must be told not to install its own handlers).
+//! and taken by one thread with `sigwait`: the one signal owner (the iceoryx2 node is
+//! created with signal handling disabled).
+//!
+//! Before the services are created, the resources of dead iceoryx2 nodes (a daemon or a
+//! subscriber killed with -9) are removed, and `/dev/shm` is checked for the worst case the
+//! services reserve; the status JSON's `ipc` object reports both, the subscribers connected
+//! and what was published.
 
 use std::path::{Path, PathBuf};
 use std::sync::atomic::{AtomicBool, Ordering};
@@ -34,6 +41,8 @@ use crate::camera::{backend_name, CameraStats, CameraThread};
 use crate::clock::{monotonic_ns, realtime_ns, ClockOffset};
 use crate::control::server::{error_reply, ControlServer, Envelope};
 use crate::control::{self, CameraStatus, LidarStatus, RecordingStatus, Status, STATUS_VERSION};
+use crate::ipc::cleanup::{self, StaleCleanup};
+use crate::ipc::{shm, CameraPublisher, IpcError, IpcPublishers, LidarPublisher, ServiceLayout};
 use crate::lidar::{LidarReceiver, ReceiverOptions};
 use crate::notify;
 use crate::recorder::events::EventLog;
@@ -77,6 +86,9 @@ pub enum DaemonError {
     /// The control socket could not be set up.
     #[error(transparent)]
     Control(#[from] control::server::ControlError),
+    /// The iceoryx2 services could not be set up.
+    #[error("iceoryx2 publishing: {0}")]
+    Ipc(#[from] IpcError),
 }
 
 /// Runs the daemon until SIGTERM or SIGINT; returns after the run (if any) is closed.
@@ -116,23 +128,49 @@ pub fn run(options: DaemonOptions) -> Result<(), DaemonError> {
     let (requests, inbox) = crossbeam_channel::unbounded::<Envelope>();
     let server = ControlServer::bind(&options.socket_path, requests)?;
     let recovered = recover_unclean(&root);
+    let stale = remove_stale_nodes();
+    let (ipc, lidar_publisher, camera_publisher) = match start_ipc(&config.ipc, stale) {
+        Ok((ipc, lidar, camera)) => (Ok(ipc), Some(lidar), Some(camera)),
+        // Too little shared memory is a setup error to fix before the cart drives.
+        Err(e @ IpcError::ShmTooSmall { .. }) => return Err(e.into()),
+        // Anything else (e.g. another daemon already publishing under this prefix): record
+        // all the same, without publishing, and say so in the log and the status.
+        Err(e) => {
+            log::error!("{e}: running without iceoryx2 publishing");
+            (Err(e.to_string()), None, None)
+        }
+    };
+    let services = match &ipc {
+        Ok(ipc) => format!("{} and {}", ipc.layout().lidar, ipc.layout().camera),
+        Err(_) => "nothing (see above)".to_owned(),
+    };
 
     let (receiver, consumer) =
         LidarReceiver::start_with(&config.lidar, &ReceiverOptions::default())?;
     let sync_interval = Duration::from_millis(config.recording.fsync_interval_ms);
-    let lidar_writer = LidarWriter::spawn(consumer, sync_interval, receiver.local_address())
-        .map_err(|source| DaemonError::Thread {
-            what: "lidar writer",
-            source,
-        })?;
-    let (camera, camera_stats) =
-        CameraThread::spawn(config.camera.clone(), sync_interval, CAMERA_OPEN_TIMEOUT);
+    let lidar_writer = LidarWriter::spawn(
+        consumer,
+        sync_interval,
+        receiver.local_address(),
+        lidar_publisher,
+    )
+    .map_err(|source| DaemonError::Thread {
+        what: "lidar writer",
+        source,
+    })?;
+    let (camera, camera_stats) = CameraThread::spawn(
+        config.camera.clone(),
+        sync_interval,
+        CAMERA_OPEN_TIMEOUT,
+        camera_publisher,
+    );
     log::info!(
-        "acquiring: lidar on {}, camera {} ({:?}), control socket {}",
+        "acquiring: lidar on {}, camera {} ({:?}), control socket {}, publishing on {}",
         receiver.local_address(),
         backend_name(config.camera.backend),
         camera_stats.state(),
-        server.path().display()
+        server.path().display(),
+        services,
     );
     if let Err(e) = notify::notify("READY=1") {
         log::warn!("sd_notify READY=1: {e}");
@@ -144,6 +182,8 @@ pub fn run(options: DaemonOptions) -> Result<(), DaemonError> {
         lidar_writer,
         camera,
         camera_stats,
+        ipc,
+        stale,
         run: None,
         last_run: None,
         last_failure: None,
@@ -185,6 +225,7 @@ pub fn run(options: DaemonOptions) -> Result<(), DaemonError> {
         receiver,
         lidar_writer,
         camera,
+        ipc,
         ..
     } = daemon;
     drop(camera);
@@ -193,8 +234,47 @@ pub fn run(options: DaemonOptions) -> Result<(), DaemonError> {
     }
     // After the receiver: the writer drains what the ring still holds.
     drop(lidar_writer);
+    // Last: the ports in the threads above are gone, the services can go.
+    drop(ipc);
     log::info!("stopped");
     Ok(())
+}
+
+/// Removes what dead iceoryx2 nodes left behind; logs and returns what was done.
+fn remove_stale_nodes() -> StaleCleanup {
+    match cleanup::remove_stale_nodes() {
+        Ok(s) => {
+            if s.dead_nodes > 0 {
+                log::warn!(
+                    "iceoryx2: {} dead nodes found, {} cleaned, {} could not be cleaned",
+                    s.dead_nodes,
+                    s.cleaned,
+                    s.failed
+                );
+            }
+            s
+        }
+        Err(e) => {
+            log::error!("{e}: stale iceoryx2 resources are left in place");
+            StaleCleanup::default()
+        }
+    }
+}
+
+/// Checks `/dev/shm` has room for the worst case, and creates the services and their
+/// publishers.
+fn start_ipc(
+    config: &config::IpcConfig,
+    stale: StaleCleanup,
+) -> Result<(IpcPublishers, LidarPublisher, CameraPublisher), IpcError> {
+    let layout = ServiceLayout::new(config);
+    let needed = layout.reserved_bytes();
+    let free = shm::check_room(Path::new(shm::SHM_DIR), needed)?;
+    log::info!(
+        "iceoryx2: the services may use up to {needed} bytes of {} ({free} free)",
+        shm::SHM_DIR
+    );
+    IpcPublishers::create(config, stale)
 }
 
 /// Recovers every run under `root` still carrying the marker; logs what was done.
@@ -242,6 +322,9 @@ struct Supervisor {
     lidar_writer: LidarWriter,
     camera: Option<CameraThread>,
     camera_stats: Arc<CameraStats>,
+    /// The services, or why there are none.
+    ipc: Result<IpcPublishers, String>,
+    stale: StaleCleanup,
     run: Option<Arc<ActiveRun>>,
     /// The last closed run and how long it recorded, seconds.
     last_run: Option<(Arc<ActiveRun>, f64)>,
@@ -263,10 +346,23 @@ impl Supervisor {
                 Some(_) => self.stop("request"),
                 None => error_reply("not recording"),
             },
-            control::Request::Status => match serde_json::to_value(self.status()) {
-                Ok(status) => json!({"ok": true, "status": status}),
-                Err(e) => error_reply(format!("status: {e}")),
-            },
+            control::Request::Status => {
+                let status = serde_json::to_value(self.status()).and_then(|mut status| {
+                    status["ipc"] = match &self.ipc {
+                        Ok(ipc) => {
+                            let mut v = serde_json::to_value(ipc.status())?;
+                            v["state"] = "ok".into();
+                            v
+                        }
+                        Err(e) => json!({"state": "off", "error": e, "stale": self.stale}),
+                    };
+                    Ok(status)
+                });
+                match status {
+                    Ok(status) => json!({"ok": true, "status": status}),
+                    Err(e) => error_reply(format!("status: {e}")),
+                }
+            }
         }
     }
 

@@ -8,6 +8,8 @@
 //! - [`recorder`]: run directories (lidar.pcap, the camera frame store, run.toml,
 //!   events.jsonl), written crash-safe, and their recovery after a crash.
 //! - [`control`]: the control socket's protocol (newline-delimited JSON), server and client.
+//! - [`ipc`]: zero-copy publishing over iceoryx2 (LIDAR packet batches, camera frames) and
+//!   the subscribers fusion uses.
 //! - [`daemon`]: `truthcart acquire`: all of it together, with signals and systemd
 //!   notifications ([`notify`]).
 //!
@@ -15,13 +17,13 @@
 //! record times, which are the kernel's CLOCK_REALTIME receive stamps (what pcap readers
 //! expect); the offset between the two is in each run's start event.
 //!
-//! Not yet here (issue 5): iceoryx2 publishing (the seams are marked in
-//! [`recorder::lidar`] and [`camera`]), the per-sensor clock models, `truthcart replay`.
+//! Not yet here (issue 5): the per-sensor clock models, `truthcart replay`.
 
 pub mod camera;
 pub mod clock;
 pub mod control;
 pub mod daemon;
+pub mod ipc;
 pub mod lidar;
 pub mod notify;
 pub mod recorder;

@@ -16,6 +16,9 @@ pub struct IpcConfig {
     pub max_subscribers: u32,
     /// LIDAR packets a subscriber may fall behind before the oldest are dropped.
     pub lidar_buffer_packets: u32,
+    /// Most LIDAR datagrams in one published batch (a batch is sent at the end of every
+    /// drain burst, never held back to fill up: this only caps the sample size).
+    pub lidar_batch_packets: u32,
     /// Camera frames a subscriber may fall behind before the oldest are dropped.
     pub camera_buffer_frames: u32,
     /// Largest camera frame sample, bytes (memory is reserved for the worst case).
@@ -32,6 +35,7 @@ impl Default for IpcConfig {
             service_prefix: "truthcart".to_owned(),
             max_subscribers: 4,
             lidar_buffer_packets: 4096,
+            lidar_batch_packets: 4,
             camera_buffer_frames: 8,
             max_frame_bytes: 16 * 1024 * 1024,
             wait_deadline_ms: 1000,
@@ -69,6 +73,7 @@ impl IpcConfig {
             16,
             1_000_000,
         );
+        c.range("ipc.lidar_batch_packets", self.lidar_batch_packets, 1, 256);
         c.range(
             "ipc.camera_buffer_frames",
             self.camera_buffer_frames,

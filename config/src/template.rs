@@ -510,6 +510,11 @@ pub(crate) fn default_toml() -> String {
         "LIDAR packets a subscriber may lag before the oldest drop, 16..=1000000.",
     );
     t.key(
+        "lidar_batch_packets",
+        &i.lidar_batch_packets,
+        "Most LIDAR datagrams per published batch (sent per drain burst), 1..=256.",
+    );
+    t.key(
         "camera_buffer_frames",
         &i.camera_buffer_frames,
         "Camera frames a subscriber may lag before the oldest drop, 1..=256.",

@@ -33,6 +33,7 @@ use hal::source::{CameraFrameMeta, CameraSource};
 use serde::{Deserialize, Serialize};
 use serde_json::json;
 
+use crate::ipc::CameraPublisher;
 use crate::recorder::ActiveRun;
 
 /// Consecutive source errors after which the camera is reported `dead` (it goes on being
@@ -253,10 +254,12 @@ pub struct CameraThread {
 impl CameraThread {
     /// Starts the thread and opens the source on it; waits up to `open_timeout` for the open
     /// to succeed. On failure the thread is gone, and the stats say `dead` with the reason.
+    /// Every frame is also published on `publisher`, if there is one.
     pub fn spawn(
         camera: CameraConfig,
         sync_interval: Duration,
         open_timeout: Duration,
+        publisher: Option<CameraPublisher>,
     ) -> (Option<CameraThread>, Arc<CameraStats>) {
         let stats = Arc::new(CameraStats::new());
         let (commands, rx) = crossbeam_channel::unbounded();
@@ -287,6 +290,7 @@ impl CameraThread {
                     tracker: SequenceTracker::new(),
                     recording: None,
                     consecutive_errors: 0,
+                    publisher,
                 };
                 thread.run();
             });
@@ -383,6 +387,7 @@ struct Thread {
     tracker: SequenceTracker,
     recording: Option<Recording>,
     consecutive_errors: u64,
+    publisher: Option<CameraPublisher>,
 }
 
 impl Thread {
@@ -475,6 +480,13 @@ impl Thread {
         stats
             .dropped_frames
             .fetch_add(u64::from(dropped), Ordering::Relaxed);
+        // Published before recording (subscribers wait on it, the disk does not), from
+        // `buffer` as the source filled it: the one copy into shared memory happens here.
+        // Sources write into a caller's buffer sized before the frame's length is known, and
+        // a loan's length is fixed when it is loaned, so the source cannot write into the loan.
+        if let Some(publisher) = self.publisher.as_mut() {
+            publisher.publish(&CameraFrameMeta { dropped, ..meta }, &self.buffer[..stored]);
+        }
         if let Some(rec) = self.recording.as_mut() {
             let record = RecordMeta {
                 dropped,
@@ -498,9 +510,6 @@ impl Thread {
                 }
             }
         }
-        // <- the seam: the iceoryx2 camera frame service is fed here (the frame's bytes
-        //    written once into a loaned sample instead of `buffer`, stamps and sequence id in
-        //    the user header).
     }
 
     fn command(&mut self, command: Command) {

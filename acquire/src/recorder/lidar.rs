@@ -8,8 +8,9 @@
 //! socket's port on the broadcast address the Velodyne sends to (the socket is bound to
 //! 0.0.0.0, so the datagram's own destination address is not known).
 //!
-//! The recording half is the seam where publishing will go: the same loop is where each
-//! packet batch will be loaned into the iceoryx2 LIDAR service (see [`LidarWriter`]).
+//! The same loop publishes: every datagram, recorded or not, malformed or not, goes into the
+//! iceoryx2 LIDAR service, one batch per drain burst (a batch is never held back waiting for
+//! more datagrams: that would add latency).
 
 use std::net::{Ipv4Addr, SocketAddrV4};
 use std::path::PathBuf;
@@ -24,6 +25,7 @@ use serde::{Deserialize, Serialize};
 use serde_json::json;
 
 use super::{pcap_tail, ActiveRun};
+use crate::ipc::LidarPublisher;
 use crate::lidar::{PacketConsumer, PacketSlot};
 
 /// Longest the thread waits for a datagram before looking at its commands again.
@@ -78,11 +80,13 @@ pub struct LidarWriter {
 }
 
 impl LidarWriter {
-    /// Starts the thread on `consumer`; records are flushed and synced every `sync_interval`.
+    /// Starts the thread on `consumer`; records are flushed and synced every `sync_interval`;
+    /// every datagram is also published on `publisher`, if there is one.
     pub fn spawn(
         consumer: PacketConsumer,
         sync_interval: Duration,
         local: SocketAddrV4,
+        publisher: Option<LidarPublisher>,
     ) -> std::io::Result<LidarWriter> {
         let (commands, rx) = crossbeam_channel::unbounded();
         let shutdown = Arc::new(AtomicBool::new(false));
@@ -100,6 +104,7 @@ impl LidarWriter {
             sync_interval,
             dst: SocketAddrV4::new(dst_ip, local.port()),
             recording: None,
+            publisher,
         };
         let handle = std::thread::Builder::new()
             .name("lidar-writer".to_owned())
@@ -168,6 +173,7 @@ struct Thread {
     sync_interval: Duration,
     dst: SocketAddrV4,
     recording: Option<Recording>,
+    publisher: Option<LidarPublisher>,
 }
 
 impl Thread {
@@ -234,6 +240,9 @@ impl Thread {
             };
             let Some(packet) = packet else { break };
             handled += 1;
+            if let Some(publisher) = self.publisher.as_mut() {
+                publisher.push(packet.slot(), packet.malformed().is_some());
+            }
             if let Some(rec) = self.recording.as_mut() {
                 if let Err(e) = write(rec, packet.slot(), self.dst) {
                     drop(packet);
@@ -242,8 +251,10 @@ impl Thread {
                     }
                 }
             }
-            // <- the seam: the iceoryx2 LIDAR packet service is fed here (loan, write the
-            //    slot's bytes and stamps, send), for every datagram whether recording or not.
+        }
+        // One batch per burst: what this drain found is sent now.
+        if let Some(publisher) = self.publisher.as_mut() {
+            publisher.flush();
         }
     }
 

@@ -4,6 +4,7 @@ pub mod acquire;
 pub mod camera;
 pub mod config;
 pub mod control;
+pub mod ipc;
 pub mod lidar;
 pub mod markers;
 pub mod odometry;
@@ -43,6 +44,11 @@ pub enum Command {
     Config {
         #[command(subcommand)]
         cmd: config::ConfigCommand,
+    },
+    /// The daemon's shared-memory services: `ipc listen` subscribes and reports.
+    Ipc {
+        #[command(subcommand)]
+        cmd: ipc::IpcCommand,
     },
     /// Inspect, decode and synthesise Velodyne captures.
     Lidar {
@@ -85,6 +91,7 @@ pub fn run(cli: Cli) -> anyhow::Result<ExitCode> {
         Command::Status(args) => control::run(::acquire::control::Request::Status, args),
         Command::Camera { cmd } => camera::run(cmd),
         Command::Config { cmd } => config::run(cmd),
+        Command::Ipc { cmd } => ipc::run(cmd),
         Command::Lidar { cmd } => lidar::run(cmd),
         Command::Markers { cmd } => markers::run(cmd),
         Command::Odometry(args) => odometry::run(args),

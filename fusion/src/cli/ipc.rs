@@ -1,0 +1,354 @@
+//! `truthcart ipc listen`: a subscriber to the daemon's LIDAR and camera services that counts
+//! what arrives and what was lost, checks the order, measures latency on the host timeline,
+//! and prints a JSON summary at exit (duration elapsed, publisher gone, or SIGTERM/SIGINT).
+
+use std::fs::File;
+use std::io::{BufWriter, Write};
+use std::path::PathBuf;
+use std::process::ExitCode;
+use std::sync::atomic::{AtomicBool, Ordering};
+use std::sync::Arc;
+use std::time::{Duration, Instant};
+
+use acquire::clock::monotonic_ns;
+use acquire::ipc::{CameraSubscriber, IpcError, LidarSubscriber, SubscriberCounts, Wake};
+use anyhow::Context;
+use clap::{Args, Subcommand};
+use config::IpcConfig;
+use serde::Serialize;
+use serde_json::json;
+
+/// `truthcart ipc ...`
+#[derive(Debug, Subcommand)]
+pub enum IpcCommand {
+    /// Subscribe to the LIDAR and camera services and report what arrived (JSON at exit).
+    Listen(ListenArgs),
+}
+
+/// `truthcart ipc listen [--config FILE] [--duration S] [--slow-ms N] [--json]`
+#[derive(Debug, Args)]
+pub struct ListenArgs {
+    /// The cart configuration (its `[ipc]` section); default: the built-in `[ipc]`.
+    #[arg(long)]
+    pub config: Option<PathBuf>,
+    /// Stop after this many seconds; default: until SIGTERM/SIGINT or the publisher is gone.
+    #[arg(long)]
+    pub duration: Option<f64>,
+    /// Sleep this long after every sample: a deliberately slow subscriber.
+    #[arg(long, default_value_t = 0)]
+    pub slow_ms: u64,
+    /// Print the summary as one JSON object (otherwise as pretty JSON).
+    #[arg(long)]
+    pub json: bool,
+    /// How long to wait for the daemon's services to appear, seconds.
+    #[arg(long, default_value_t = 30.0)]
+    pub open_timeout: f64,
+    /// Append every LIDAR datagram received here as (u32 little-endian length, bytes).
+    #[arg(long)]
+    pub lidar_out: Option<PathBuf>,
+}
+
+/// Why listening ended.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize)]
+#[serde(rename_all = "snake_case")]
+enum Ended {
+    Duration,
+    PublisherGone,
+    Signal,
+}
+
+/// Latency percentiles over a run, microseconds.
+#[derive(Debug, Clone, Serialize)]
+struct Latency {
+    count: usize,
+    p50_us: f64,
+    p99_us: f64,
+    max_us: f64,
+}
+
+fn latency(mut ns: Vec<u64>) -> Latency {
+    ns.sort_unstable();
+    let at = |q: f64| {
+        if ns.is_empty() {
+            0.0
+        } else {
+            ns[((ns.len() - 1) as f64 * q).round() as usize] as f64 * 1e-3
+        }
+    };
+    Latency {
+        count: ns.len(),
+        p50_us: at(0.5),
+        p99_us: at(0.99),
+        max_us: ns.last().map_or(0.0, |&v| v as f64 * 1e-3),
+    }
+}
+
+/// One topic's tally.
+#[derive(Debug, Default)]
+struct Tally {
+    counts: SubscriberCounts,
+    ended: Option<Ended>,
+    /// Places where a datagram's receive-path sequence was not the previous one + 1.
+    sequence_breaks: u64,
+    bytes: u64,
+    /// Host stamp -> receive, ns (LIDAR: per datagram; camera: frame arrival).
+    latency_ns: Vec<u64>,
+    /// Camera: send -> receive, ns (the hand-off alone).
+    handoff_ns: Vec<u64>,
+    error: Option<String>,
+}
+
+/// What both loops share.
+struct Control {
+    stop: Arc<AtomicBool>,
+    deadline: Option<Instant>,
+    slow: Duration,
+}
+
+impl Control {
+    /// Why to stop now, if at all.
+    fn ended(&self) -> Option<Ended> {
+        if self.stop.load(Ordering::Acquire) {
+            Some(Ended::Signal)
+        } else if self.deadline.is_some_and(|d| Instant::now() >= d) {
+            Some(Ended::Duration)
+        } else {
+            None
+        }
+    }
+
+    /// How long the next wait may take.
+    fn wait_for(&self, deadline: Duration) -> Duration {
+        // Short enough to notice a signal promptly.
+        let cap = deadline.min(Duration::from_millis(200));
+        self.deadline.map_or(cap, |d| {
+            d.saturating_duration_since(Instant::now()).min(cap)
+        })
+    }
+
+    fn pace(&self) {
+        if !self.slow.is_zero() {
+            std::thread::sleep(self.slow);
+        }
+    }
+}
+
+/// Opens a subscriber, retrying while the daemon has not created the service yet.
+fn open_retrying<S>(
+    open: impl Fn() -> Result<S, IpcError>,
+    timeout: Duration,
+    stop: &AtomicBool,
+) -> anyhow::Result<S> {
+    let until = Instant::now() + timeout;
+    loop {
+        match open() {
+            Ok(s) => return Ok(s),
+            Err(IpcError::NotFound(_))
+                if Instant::now() < until && !stop.load(Ordering::Acquire) =>
+            {
+                std::thread::sleep(Duration::from_millis(100));
+            }
+            Err(e) => return Err(e.into()),
+        }
+    }
+}
+
+fn listen_lidar(
+    mut sub: LidarSubscriber,
+    control: &Control,
+    mut out: Option<BufWriter<File>>,
+) -> Tally {
+    let mut tally = Tally::default();
+    let mut last_sequence: Option<u64> = None;
+    let mut drain = |sub: &mut LidarSubscriber, tally: &mut Tally| -> Result<(), IpcError> {
+        loop {
+            let got = sub.receive(|_, batch| {
+                let now = monotonic_ns();
+                for packet in batch.packets() {
+                    tally
+                        .latency_ns
+                        .push(now.saturating_sub(packet.t_host_ns()));
+                    tally.bytes += packet.payload().len() as u64;
+                    if last_sequence.is_some_and(|s| packet.sequence() != s + 1) {
+                        tally.sequence_breaks += 1;
+                    }
+                    last_sequence = Some(packet.sequence());
+                    if let Some(out) = out.as_mut() {
+                        let len = packet.payload().len() as u32;
+                        if out
+                            .write_all(&len.to_le_bytes())
+                            .and_then(|()| out.write_all(packet.payload()))
+                            .is_err()
+                        {
+                            tally.error = Some("writing --lidar-out failed".to_owned());
+                        }
+                    }
+                }
+            })?;
+            if got.is_none() {
+                return Ok(());
+            }
+            control.pace();
+        }
+    };
+    let result = (|| -> Result<Ended, IpcError> {
+        loop {
+            if let Some(ended) = control.ended() {
+                return Ok(ended);
+            }
+            match sub.wait(control.wait_for(sub.deadline()))? {
+                Wake::Ready => drain(&mut sub, &mut tally)?,
+                Wake::Timeout => {}
+                Wake::PublisherGone => return Ok(Ended::PublisherGone),
+            }
+        }
+    })();
+    // What is still waiting was published before the end: read it, so that received +
+    // dropped adds up to what the publisher sent.
+    let result = result.and_then(|ended| drain(&mut sub, &mut tally).map(|()| ended));
+    match result {
+        Ok(ended) => tally.ended = Some(ended),
+        Err(e) => tally.error = Some(e.to_string()),
+    }
+    if let Some(mut out) = out {
+        if out.flush().is_err() {
+            tally.error = Some("writing --lidar-out failed".to_owned());
+        }
+    }
+    tally.counts = sub.counts();
+    tally
+}
+
+fn listen_camera(mut sub: CameraSubscriber, control: &Control) -> Tally {
+    let mut tally = Tally::default();
+    let drain = |sub: &mut CameraSubscriber, tally: &mut Tally| -> Result<(), IpcError> {
+        loop {
+            let got = sub.receive(|header, bytes| {
+                let now = monotonic_ns();
+                tally.latency_ns.push(now.saturating_sub(header.t_host_ns));
+                tally
+                    .handoff_ns
+                    .push(now.saturating_sub(header.sent_host_ns));
+                tally.bytes += bytes.len() as u64;
+            })?;
+            if got.is_none() {
+                return Ok(());
+            }
+            control.pace();
+        }
+    };
+    let result = (|| -> Result<Ended, IpcError> {
+        loop {
+            if let Some(ended) = control.ended() {
+                return Ok(ended);
+            }
+            match sub.wait(control.wait_for(sub.deadline()))? {
+                Wake::Ready => drain(&mut sub, &mut tally)?,
+                Wake::Timeout => {}
+                Wake::PublisherGone => return Ok(Ended::PublisherGone),
+            }
+        }
+    })();
+    let result = result.and_then(|ended| drain(&mut sub, &mut tally).map(|()| ended));
+    match result {
+        Ok(ended) => tally.ended = Some(ended),
+        Err(e) => tally.error = Some(e.to_string()),
+    }
+    tally.counts = sub.counts();
+    tally
+}
+
+fn summary(service: &str, t: Tally, lidar: bool) -> serde_json::Value {
+    let mut v = json!({
+        "service": service,
+        "ended": t.ended,
+        "samples": t.counts.samples,
+        "dropped_samples": t.counts.dropped_samples,
+        "out_of_order": t.counts.out_of_order,
+        "publisher_restarts": t.counts.publisher_restarts,
+        "malformed_samples": t.counts.malformed,
+        "bytes": t.bytes,
+        "latency": latency(t.latency_ns),
+        "error": t.error,
+    });
+    if lidar {
+        v["batches"] = t.counts.samples.into();
+        v["packets"] = t.counts.items.into();
+        v["dropped_packets"] = t.counts.dropped_items.into();
+        v["packets_before_first"] = t.counts.items_before_first.into();
+        v["sequence_breaks"] = t.sequence_breaks.into();
+    } else {
+        v["frames"] = t.counts.items.into();
+        v["dropped_frames"] = t.counts.dropped_items.into();
+        v["frames_before_first"] = t.counts.items_before_first.into();
+        v["handoff"] = serde_json::to_value(latency(t.handoff_ns)).unwrap_or_default();
+    }
+    v
+}
+
+/// Runs `truthcart ipc ...`.
+pub fn run(cmd: IpcCommand) -> anyhow::Result<ExitCode> {
+    match cmd {
+        IpcCommand::Listen(args) => listen(args),
+    }
+}
+
+fn listen(args: ListenArgs) -> anyhow::Result<ExitCode> {
+    // First, before any other thread: the signal mask is inherited.
+    let stop = acquire::ipc::termination::termination_flag().context("taking SIGTERM/SIGINT")?;
+    let ipc: IpcConfig = match &args.config {
+        Some(path) => {
+            ::config::Config::load(path)
+                .map_err(|e| anyhow::anyhow!("{e}"))?
+                .ipc
+        }
+        None => IpcConfig::default(),
+    };
+    let started = Instant::now();
+    let open_timeout = Duration::from_secs_f64(args.open_timeout.max(0.0));
+    let lidar = open_retrying(|| LidarSubscriber::open(&ipc), open_timeout, &stop)?;
+    let camera = open_retrying(|| CameraSubscriber::open(&ipc), open_timeout, &stop)?;
+    let (lidar_service, camera_service) = (lidar.service().to_owned(), camera.service().to_owned());
+    let out = match &args.lidar_out {
+        Some(path) => Some(BufWriter::new(
+            File::create(path).with_context(|| format!("creating {}", path.display()))?,
+        )),
+        None => None,
+    };
+    let control = Control {
+        stop,
+        deadline: args
+            .duration
+            .map(|s| Instant::now() + Duration::from_secs_f64(s.max(0.0))),
+        slow: Duration::from_millis(args.slow_ms),
+    };
+    log::info!("listening on {lidar_service} and {camera_service}");
+    let (lidar, camera) = std::thread::scope(|scope| {
+        let camera = scope.spawn(|| listen_camera(camera, &control));
+        let lidar = listen_lidar(lidar, &control, out);
+        // The camera loop ends by itself only with its publisher: once the LIDAR side has
+        // ended, stop it too.
+        control.stop.store(true, Ordering::Release);
+        (lidar, camera.join())
+    });
+    let camera = camera.map_err(|_| anyhow::anyhow!("the camera subscriber thread panicked"))?;
+    let ended = lidar.ended;
+    let failed = lidar.error.is_some() || camera.error.is_some();
+    let report = json!({
+        "ended": ended,
+        "elapsed_s": started.elapsed().as_secs_f64(),
+        "slow_ms": args.slow_ms,
+        "lidar": summary(&lidar_service, lidar, true),
+        "camera": summary(&camera_service, camera, false),
+    });
+    if args.json {
+        println!("{report}");
+    } else {
+        println!("{}", serde_json::to_string_pretty(&report)?);
+    }
+    Ok(if failed {
+        ExitCode::FAILURE
+    } else {
+        ExitCode::SUCCESS
+    })
+}
