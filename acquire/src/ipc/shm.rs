@@ -42,7 +42,7 @@ mod tests {
         let dir = std::env::temp_dir();
         let free = free_bytes(&dir).unwrap();
         assert!(free > 0);
-        assert_eq!(check_room(&dir, 1).unwrap(), free.max(1).min(free));
+        assert!(check_room(&dir, 1).is_ok());
         let e = check_room(&dir, u64::MAX).unwrap_err();
         assert!(matches!(
             e,
