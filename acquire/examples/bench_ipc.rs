@@ -1,0 +1,102 @@
+//! Camera frame hand-off through the iceoryx2 camera service: for frames of 1, 4, 12 and
+//! 16 MiB, the time from the frame's arrival (stamped just before publishing) to a
+//! subscriber in another thread holding it, p50/p99, and the memcpy of the same size alone
+//! (the one copy into shared memory) for comparison.
+//!
+//! `cargo run --release -p acquire --example bench_ipc [-- FRAMES_PER_SIZE]` (default 40, at
+//! 20 frames/s: about 2 s per size). The LIDAR path is measured end to end with real
+//! processes instead (BENCHMARKS.md: `truthcart ipc listen` next to `truthcart acquire`).
+
+use std::time::{Duration, Instant};
+
+use acquire::clock::monotonic_ns;
+use acquire::ipc::cleanup::StaleCleanup;
+use acquire::ipc::{CameraSubscriber, IpcPublishers, Wake};
+use config::IpcConfig;
+use hal::ladybug::Mode;
+use hal::source::CameraFrameMeta;
+
+const MIB: usize = 1024 * 1024;
+
+fn percentile(sorted: &[u64], q: f64) -> f64 {
+    sorted[((sorted.len() - 1) as f64 * q).round() as usize] as f64 * 1e-3
+}
+
+fn main() -> Result<(), Box<dyn std::error::Error>> {
+    let frames: usize = std::env::args()
+        .nth(1)
+        .map(|a| a.parse())
+        .transpose()?
+        .unwrap_or(40);
+    let config = IpcConfig {
+        service_prefix: format!("truthcart-bench-{}", std::process::id()),
+        max_subscribers: 1,
+        camera_buffer_frames: 4,
+        max_frame_bytes: 16 * MIB as u64,
+        lidar_buffer_packets: 16,
+        ..IpcConfig::default()
+    };
+    let (_services, _lidar, mut camera) = IpcPublishers::create(&config, StaleCleanup::default())?;
+    let mut subscriber = CameraSubscriber::open(&config)?;
+
+    println!("| frame | arrival -> subscriber p50 | p99 | memcpy alone p50 | p99 |");
+    println!("|---|---|---|---|---|");
+    for size_mib in [1usize, 4, 12, 16] {
+        let frame: Vec<u8> = (0..size_mib * MIB).map(|i| i as u8).collect();
+        let mut copy_target = vec![0u8; frame.len()];
+        let (tx, rx) = std::sync::mpsc::channel::<Vec<u64>>();
+        let total = frames;
+        std::thread::scope(|scope| -> Result<(), Box<dyn std::error::Error + Send + Sync>> {
+            let sub = &mut subscriber;
+            scope.spawn(move || {
+                let mut latencies = Vec::with_capacity(total);
+                let until = Instant::now() + Duration::from_secs(60);
+                while latencies.len() < total && Instant::now() < until {
+                    if let Ok(Wake::Ready) = sub.wait(Duration::from_millis(100)) {
+                        while let Ok(Some(())) = sub.receive(|header, bytes| {
+                            let now = monotonic_ns();
+                            std::hint::black_box(bytes.len());
+                            latencies.push(now.saturating_sub(header.t_host_ns));
+                        }) {}
+                    }
+                }
+                let _ = tx.send(latencies);
+            });
+            let mut copies = Vec::with_capacity(total);
+            for _ in 0..total {
+                let meta = CameraFrameMeta {
+                    len: frame.len(),
+                    t_host_ns: monotonic_ns(),
+                    cycle_time: None,
+                    sequence: None,
+                    mode: Mode::Raw,
+                    dropped: 0,
+                };
+                camera.publish(&meta, &frame);
+                std::thread::sleep(Duration::from_millis(25));
+                let t = monotonic_ns();
+                copy_target.copy_from_slice(&frame);
+                std::hint::black_box(&copy_target);
+                copies.push(monotonic_ns() - t);
+                std::thread::sleep(Duration::from_millis(25));
+            }
+            let mut latencies = rx.recv()?;
+            latencies.sort_unstable();
+            copies.sort_unstable();
+            if latencies.is_empty() {
+                return Err("no frame arrived".into());
+            }
+            println!(
+                "| {size_mib} MiB | {:.0} us | {:.0} us | {:.0} us | {:.0} us |  ({} of {total} frames)",
+                percentile(&latencies, 0.5),
+                percentile(&latencies, 0.99),
+                percentile(&copies, 0.5),
+                percentile(&copies, 0.99),
+                latencies.len(),
+            );
+            Ok(())
+        })
+        .map_err(|e| e.to_string())?;
+    }
+    Ok(())
+}
