@@ -49,9 +49,13 @@ impl Cart {
     /// frame size stays the mode's: the config requires it), the simulator camera, and
     /// `ipc_extra` keys appended to `[ipc]`.
     fn new(test: &str, ipc_extra: &str) -> Cart {
+        Cart::with_prefix(&unique_prefix(test), ipc_extra)
+    }
+
+    /// Like [`Cart::new`], on the given service prefix.
+    fn with_prefix(prefix: &str, ipc_extra: &str) -> Cart {
         let dir = tempfile::tempdir().expect("tempdir");
         let port = free_port();
-        let prefix = unique_prefix(test);
         let config = format!(
             "[lidar]\nbind_address = \"127.0.0.1\"\nport = {port}\n\
              receive_buffer_bytes = 16777216\n\
@@ -74,6 +78,14 @@ impl Cart {
 
     /// Starts `truthcart acquire` and waits until it answers `status` with publishing on.
     fn spawn(&self) -> Daemon {
+        let daemon = self.spawn_any();
+        let status = daemon.wait_for("status", |_| true);
+        assert_eq!(status["ipc"]["state"], "ok", "{status}");
+        daemon
+    }
+
+    /// Starts `truthcart acquire` and waits until it answers `status`.
+    fn spawn_any(&self) -> Daemon {
         let starts = std::fs::read_dir(self.dir.path()).map_or(0, |d| d.count());
         let log_path = self.dir.path().join(format!("daemon-{starts}.log"));
         let log = std::fs::File::create(&log_path).expect("log file");
@@ -98,8 +110,7 @@ impl Cart {
             if let Some(status) = daemon.child.try_wait().expect("try_wait") {
                 panic!("the daemon exited at start with {status}");
             }
-            if let Some(reply) = daemon.raw(r#"{"cmd":"status"}"#) {
-                assert_eq!(reply["status"]["ipc"]["state"], "ok", "{reply}");
+            if daemon.raw(r#"{"cmd":"status"}"#).is_some() {
                 return daemon;
             }
             assert!(
@@ -455,4 +466,31 @@ fn after_kill_9_the_stale_resources_are_cleaned_and_a_new_subscriber_works() {
     let report = listener.stop();
     assert_eq!(report["lidar"]["packets"], n, "{report}");
     assert_eq!(report["lidar"]["dropped_packets"], 0, "{report}");
+}
+
+#[test]
+fn a_second_daemon_on_the_same_prefix_records_without_publishing() {
+    let _shared = ISOLATION.read().unwrap_or_else(|p| p.into_inner());
+    let prefix = unique_prefix("twice");
+    let first = Cart::with_prefix(&prefix, "lidar_buffer_packets = 1024\n");
+    let second = Cart::with_prefix(&prefix, "lidar_buffer_packets = 1024\n");
+    let _publishing = first.spawn();
+    let daemon = second.spawn_any();
+    let status = daemon.wait_for("status", |_| true);
+    assert_eq!(status["ipc"]["state"], "off", "{status}");
+    let error = status["ipc"]["error"].as_str().unwrap_or("");
+    assert!(
+        error.contains(&prefix),
+        "the error names the service: {error}"
+    );
+
+    // It records all the same.
+    assert!(daemon.ctl("start").0);
+    let plan = synth_packets(second.dir.path(), 1);
+    let n = plan.len() as u64;
+    send_all(second.port, &plan);
+    daemon.wait_for("every packet", |s| s["lidar"]["packets"] == n);
+    let (ok, reply) = daemon.ctl("stop");
+    assert!(ok, "{reply}");
+    assert_eq!(reply["lidar_packets"], n);
 }
