@@ -30,6 +30,7 @@ use config::IpcConfig;
 use iceoryx2::port::listener::{Listener, ListenerWaitError};
 use iceoryx2::port::subscriber::Subscriber;
 use iceoryx2::prelude::*;
+use iceoryx2::service::builder::event::EventOpenError;
 use iceoryx2::service::builder::publish_subscribe::PublishSubscribeOpenError;
 use iceoryx2::service::port_factory::publish_subscribe;
 use serde::Serialize;
@@ -143,9 +144,13 @@ impl<H: std::fmt::Debug + ZeroCopySend + 'static> Topic<H> {
             .service_builder(&schema::service_name(&ready)?)
             .event()
             .open()
-            .map_err(|e| IpcError::Service {
-                service: ready.clone(),
-                reason: format!("{e:?}"),
+            .map_err(|e| match e {
+                // The daemon creates it just after the data service: not there yet.
+                EventOpenError::DoesNotExist => IpcError::NotFound(ready.clone()),
+                e => IpcError::Service {
+                    service: ready.clone(),
+                    reason: format!("{e:?}"),
+                },
             })?
             .listener_builder()
             .create()
