@@ -55,6 +55,8 @@ enum Ended {
     Duration,
     PublisherGone,
     Signal,
+    /// The camera loop, stopped because the LIDAR loop ended.
+    WithLidar,
 }
 
 /// Latency percentiles over a run, microseconds.
@@ -101,6 +103,7 @@ struct Tally {
 /// What both loops share.
 struct Control {
     stop: Arc<AtomicBool>,
+    lidar_ended: AtomicBool,
     deadline: Option<Instant>,
     slow: Duration,
 }
@@ -110,6 +113,8 @@ impl Control {
     fn ended(&self) -> Option<Ended> {
         if self.stop.load(Ordering::Acquire) {
             Some(Ended::Signal)
+        } else if self.lidar_ended.load(Ordering::Acquire) {
+            Some(Ended::WithLidar)
         } else if self.deadline.is_some_and(|d| Instant::now() >= d) {
             Some(Ended::Duration)
         } else {
@@ -317,6 +322,7 @@ fn listen(args: ListenArgs) -> anyhow::Result<ExitCode> {
     };
     let control = Control {
         stop,
+        lidar_ended: AtomicBool::new(false),
         deadline: args
             .duration
             .map(|s| Instant::now() + Duration::from_secs_f64(s.max(0.0))),
@@ -328,7 +334,7 @@ fn listen(args: ListenArgs) -> anyhow::Result<ExitCode> {
         let lidar = listen_lidar(lidar, &control, out);
         // The camera loop ends by itself only with its publisher: once the LIDAR side has
         // ended, stop it too.
-        control.stop.store(true, Ordering::Release);
+        control.lidar_ended.store(true, Ordering::Release);
         (lidar, camera.join())
     });
     let camera = camera.map_err(|_| anyhow::anyhow!("the camera subscriber thread panicked"))?;
