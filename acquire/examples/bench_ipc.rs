@@ -3,18 +3,25 @@
 //! subscriber in another thread holding it, p50/p99, and the memcpy of the same size alone
 //! (the one copy into shared memory) for comparison.
 //!
+//! Then the cost of publishing one LIDAR batch (one 1206-byte datagram: loan, copy, send, and
+//! the wake-up notify) on a service built like the daemon's, with and without a subscriber:
+//! what publishing adds to the LIDAR writer thread per drain burst.
+//!
 //! `cargo run --release -p acquire --example bench_ipc [-- FRAMES_PER_SIZE]` (default 40, at
-//! 20 frames/s: about 2 s per size). The LIDAR path is measured end to end with real
+//! 20 frames/s: about 2 s per size). The LIDAR latency is measured end to end with real
 //! processes instead (BENCHMARKS.md: `truthcart ipc listen` next to `truthcart acquire`).
 
 use std::time::{Duration, Instant};
 
 use acquire::clock::monotonic_ns;
 use acquire::ipc::cleanup::StaleCleanup;
+use acquire::ipc::lidar_batch::record_len;
+use acquire::ipc::schema::{self, LidarBatchHeader, ServiceLayout};
 use acquire::ipc::{CameraSubscriber, IpcPublishers, Wake};
 use config::IpcConfig;
 use hal::ladybug::Mode;
 use hal::source::CameraFrameMeta;
+use iceoryx2::prelude::*;
 
 const MIB: usize = 1024 * 1024;
 
@@ -98,5 +105,67 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
         })
         .map_err(|e| e.to_string())?;
     }
+    lidar_publish_cost(&config)?;
+    Ok(())
+}
+
+/// Per-batch cost of the LIDAR publishing steps, microseconds.
+fn lidar_publish_cost(config: &IpcConfig) -> Result<(), Box<dyn std::error::Error>> {
+    let layout = ServiceLayout::new(config);
+    let node = schema::node("truthcart-bench-lidar")?;
+    let name = format!("{}/lidar-cost", config.service_prefix);
+    let service = node
+        .service_builder(&schema::service_name(&name)?)
+        .publish_subscribe::<[u8]>()
+        .user_header::<LidarBatchHeader>()
+        .max_subscribers(layout.max_subscribers)
+        .subscriber_max_buffer_size(1024)
+        .history_size(0)
+        .enable_safe_overflow(true)
+        .create()?;
+    let publisher = service
+        .publisher_builder()
+        .initial_max_slice_len(layout.max_batch_bytes())
+        .allocation_strategy(AllocationStrategy::Static)
+        .max_loaned_samples(1)
+        .create()?;
+    let events = node
+        .service_builder(&schema::service_name(&ServiceLayout::ready(&name))?)
+        .event()
+        .create()?;
+    let notifier = events.notifier_builder().create()?;
+    let batch = vec![7u8; record_len(1206)];
+    let n = 50_000;
+    let send = |drain: &dyn Fn()| -> Result<f64, Box<dyn std::error::Error>> {
+        let t = Instant::now();
+        for i in 0..n {
+            let sample = publisher.loan_slice_uninit(batch.len())?;
+            sample.write_from_slice(&batch).send()?;
+            if i % 512 == 0 {
+                drain();
+            }
+        }
+        Ok(t.elapsed().as_secs_f64() * 1e6 / f64::from(n))
+    };
+    let notify = || -> Result<f64, Box<dyn std::error::Error>> {
+        let t = Instant::now();
+        for _ in 0..n {
+            notifier.notify()?;
+        }
+        Ok(t.elapsed().as_secs_f64() * 1e6 / f64::from(n))
+    };
+    let alone = (send(&|| {})?, notify()?);
+    let subscriber = service.subscriber_builder().create()?;
+    let _listener = events.listener_builder().create()?;
+    let drain = || while let Ok(Some(_)) = subscriber.receive() {};
+    let watched = (send(&drain)?, notify()?);
+    println!();
+    println!("| LIDAR batch of one datagram | loan + copy + send | notify |");
+    println!("|---|---|---|");
+    println!("| no subscriber | {:.2} us | {:.2} us |", alone.0, alone.1);
+    println!(
+        "| one subscriber | {:.2} us | {:.2} us |",
+        watched.0, watched.1
+    );
     Ok(())
 }
