@@ -8,6 +8,7 @@ pub mod control;
 pub mod demo;
 pub mod export;
 pub mod fuse;
+pub mod ipc;
 pub mod lidar;
 pub mod markers;
 pub mod odometry;
@@ -59,6 +60,11 @@ pub enum Command {
     Fuse(fuse::FuseArgs),
     /// A run's geo-tagged image database as TUM (evo), a COLMAP text model, or CSV.
     Export(export::ExportArgs),
+    /// The daemon's shared-memory services: `ipc listen` subscribes and reports.
+    Ipc {
+        #[command(subcommand)]
+        cmd: ipc::IpcCommand,
+    },
     /// Inspect, decode and synthesise Velodyne captures.
     Lidar {
         #[command(subcommand)]
@@ -104,6 +110,7 @@ pub fn run(cli: Cli) -> anyhow::Result<ExitCode> {
         Command::Demo(args) => demo::run(args),
         Command::Fuse(args) => fuse::run(args),
         Command::Export(args) => export::run(args),
+        Command::Ipc { cmd } => ipc::run(cmd),
         Command::Lidar { cmd } => lidar::run(cmd),
         Command::Markers { cmd } => markers::run(cmd),
         Command::Odometry(args) => odometry::run(args),
