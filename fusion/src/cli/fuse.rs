@@ -205,7 +205,11 @@ pub fn run(args: FuseArgs) -> anyhow::Result<ExitCode> {
         datagrams,
         malformed_datagrams: fusion.lidar().malformed.total(),
         frames,
-        frames_tagged_online: fusion.frames().iter().filter(|f| f.online.is_some()).count(),
+        frames_tagged_online: fusion
+            .frames()
+            .iter()
+            .filter(|f| f.online.is_some())
+            .count(),
         frames_tagged_final: fusion
             .frames()
             .iter()

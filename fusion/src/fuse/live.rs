@@ -53,7 +53,26 @@ pub struct LiveReport {
     pub stopped_by: &'static str,
 }
 
+/// What the subscriber side hands the fusion worker.
+enum Msg {
+    /// A batch of datagrams: (host stamp, payload range in `bytes`).
+    Datagrams {
+        stamps: Vec<(u64, std::ops::Range<usize>)>,
+        bytes: Vec<u8>,
+    },
+    Frame(CameraFrameMeta, Vec<u8>),
+    /// The daemon records to this run directory: create the database there.
+    RunDir(PathBuf),
+    /// Write what is new to the database.
+    Flush,
+}
+
 /// Fuses the daemon's run. `ready` (if given) is created once both services are subscribed.
+///
+/// Two threads: this one only takes samples out of shared memory (copying them into the
+/// worker's queue), so the services' bounded buffers never overflow while fusion works on
+/// a slow scan or a frame with many markers; the worker fuses in arrival order and writes
+/// the database. Acquisition never waits on either.
 pub fn run_live(
     config: &Config,
     socket: &Path,
@@ -71,112 +90,176 @@ pub fn run_live(
         lidar.service(),
         camera.service()
     );
-    let mut report = LiveReport::default();
-    let mut db: Option<RunDatabase> = None;
+    let (tx, rx) = crossbeam_channel::unbounded::<Msg>();
+    std::thread::scope(|scope| {
+        let worker = std::thread::Builder::new()
+            .name("fusion".to_owned())
+            .spawn_scoped(scope, move || worker(rx, config, survey, run))?;
+        let mut report = LiveReport::default();
+        let taken = subscribe_loop(socket, stop, &mut lidar, &mut camera, &tx, &mut report);
+        drop(tx);
+        let worked = worker.join().unwrap_or_else(|_| {
+            Err(LiveError::Io(std::io::Error::other(
+                "the fusion worker panicked",
+            )))
+        });
+        taken?;
+        let (finish, database_s, run_dir) = worked?;
+        report.finish = finish;
+        report.database_s = database_s;
+        report.run_dir = run_dir.or(report.run_dir);
+        report.lidar = lidar.counts();
+        report.camera = camera.counts();
+        Ok(report)
+    })
+}
+
+/// Takes samples out of shared memory until the run stops.
+fn subscribe_loop(
+    socket: &Path,
+    stop: &Arc<AtomicBool>,
+    lidar: &mut LidarSubscriber,
+    camera: &mut CameraSubscriber,
+    tx: &crossbeam_channel::Sender<Msg>,
+    report: &mut LiveReport,
+) -> Result<(), LiveError> {
     let mut seen_recording = false;
     let mut next_check = Instant::now();
-    let wait = Duration::from_millis(5);
+    let wait = Duration::from_millis(2);
     loop {
         if stop.load(Ordering::Acquire) {
             report.stopped_by = "signal";
             break;
         }
-        let mut gone = false;
-        match lidar.wait(wait)? {
-            Wake::PublisherGone => gone = true,
-            Wake::Ready | Wake::Timeout => {}
-        }
-        drain(&mut lidar, &mut camera, run, &mut report)?;
+        let gone = lidar.wait(wait)? == Wake::PublisherGone;
+        drain(lidar, camera, tx, report)?;
         if gone && camera.wait(Duration::ZERO)? == Wake::PublisherGone {
             report.stopped_by = "publisher gone";
             break;
         }
         if Instant::now() >= next_check {
             next_check = Instant::now() + FLUSH_INTERVAL;
-            let recording = recording_dir(socket);
-            match (&recording, &db) {
-                (Ok(Some(dir)), None) => {
-                    log::info!("the daemon records to {}: database there", dir.display());
-                    db = Some(RunDatabase::create(dir, config, survey)?);
-                    report.run_dir = Some(dir.clone());
+            match recording_dir(socket) {
+                Ok(Some(dir)) if !seen_recording => {
                     seen_recording = true;
+                    report.run_dir = Some(dir.clone());
+                    let _ = tx.send(Msg::RunDir(dir));
                 }
-                (Ok(None), _) if seen_recording => {
-                    // The run was stopped: what the daemon published before the stop is
-                    // in the services' buffers; take it, then end.
-                    drain(&mut lidar, &mut camera, run, &mut report)?;
+                Ok(None) if seen_recording => {
+                    // The run was stopped: what the daemon published before the stop is in
+                    // the services' buffers; take it, then end.
+                    drain(lidar, camera, tx, report)?;
                     report.stopped_by = "recording stopped";
                     break;
                 }
-                (Err(e), _) => log::warn!("daemon status: {e}"),
+                Err(e) => log::warn!("daemon status: {e}"),
                 _ => {}
             }
-            if let Some(db) = db.as_mut() {
-                db.flush(run)?;
+            let _ = tx.send(Msg::Flush);
+        }
+    }
+    drain(lidar, camera, tx, report)?;
+    Ok(())
+}
+
+/// The fusion worker: every message into the run, the database every second, the end-of-run
+/// pass when the queue closes.
+fn worker(
+    rx: crossbeam_channel::Receiver<Msg>,
+    config: &Config,
+    survey: &[SurveyedMarker],
+    run: &mut FusionRun,
+) -> Result<(FinishReport, f64, Option<PathBuf>), LiveError> {
+    let mut db: Option<RunDatabase> = None;
+    let mut run_dir = None;
+    for msg in rx {
+        match msg {
+            Msg::Datagrams { stamps, bytes } => {
+                for (t, range) in stamps {
+                    if let Some(payload) = bytes.get(range) {
+                        run.datagram(t, payload)?;
+                    }
+                }
+            }
+            Msg::Frame(meta, bytes) => run.frame(&meta, &bytes)?,
+            Msg::RunDir(dir) => {
+                if db.is_none() {
+                    log::info!("the daemon records to {}: database there", dir.display());
+                    db = Some(RunDatabase::create(&dir, config, survey)?);
+                    run_dir = Some(dir);
+                }
+            }
+            Msg::Flush => {
+                if let Some(db) = db.as_mut() {
+                    db.flush(run)?;
+                }
             }
         }
     }
-    drain(&mut lidar, &mut camera, run, &mut report)?;
-    report.finish = run.finish()?;
-    if db.is_none() {
-        if let Ok(Some(dir)) = recording_dir(socket).or_else(|_| Ok::<_, String>(None)) {
-            db = Some(RunDatabase::create(&dir, config, survey)?);
-            report.run_dir = Some(dir);
+    let finish = run.finish()?;
+    let mut database_s = 0.0;
+    match db.as_mut() {
+        Some(db) => {
+            db.write_final(run)?;
+            database_s = db.time.as_secs_f64();
         }
+        None => log::warn!("the daemon never recorded: no database written"),
     }
-    if let Some(db) = db.as_mut() {
-        db.write_final(run)?;
-        report.database_s = db.time.as_secs_f64();
-    } else {
-        log::warn!("the daemon never recorded: no database written");
-    }
-    report.lidar = lidar.counts();
-    report.camera = camera.counts();
-    Ok(report)
+    Ok((finish, database_s, run_dir))
 }
 
-/// Everything waiting in both services, into the run.
+/// Everything waiting in both services, onto the worker's queue.
 fn drain(
     lidar: &mut LidarSubscriber,
     camera: &mut CameraSubscriber,
-    run: &mut FusionRun,
+    tx: &crossbeam_channel::Sender<Msg>,
     report: &mut LiveReport,
 ) -> Result<(), LiveError> {
     loop {
         let mut any = false;
-        // LIDAR first: a frame's place on the LIDAR timeline needs the packets around it.
-        while let Some(r) = lidar.receive(|_, batch| -> Result<u64, FuseError> {
-            let mut n = 0;
+        while let Some(msg) = lidar.receive(|_, batch| {
+            let mut stamps = Vec::with_capacity(batch.packet_count());
+            let mut bytes = Vec::new();
             for p in batch.packets() {
+                // Malformed and cut datagrams are recorded raw by the daemon; the decoder
+                // would refuse them anyway.
                 if p.is_malformed() || p.is_truncated() {
-                    // Recorded raw by the daemon; the decoder would refuse it anyway.
                     continue;
                 }
-                run.datagram(p.t_host_ns(), p.payload())?;
-                n += 1;
+                let start = bytes.len();
+                bytes.extend_from_slice(p.payload());
+                stamps.push((p.t_host_ns(), start..bytes.len()));
             }
-            Ok(n)
+            Msg::Datagrams { stamps, bytes }
         })? {
-            report.datagrams += r?;
+            if let Msg::Datagrams { stamps, .. } = &msg {
+                report.datagrams += stamps.len() as u64;
+            }
+            let _ = tx.send(msg);
             any = true;
         }
-        if let Some(r) = camera.receive(|h, bytes| -> Result<(), FuseError> {
-            let Some(mode) = h.mode() else {
-                log::warn!("camera frame {}: unknown video mode {}", h.sequence, h.mode);
-                return Ok(());
-            };
-            let meta = CameraFrameMeta {
-                len: bytes.len(),
-                t_host_ns: h.t_host_ns,
-                cycle_time: h.cycle_time(),
-                sequence: h.camera_sequence(),
-                mode,
-                dropped: h.dropped,
-            };
-            run.frame(&meta, bytes)
+        while let Some(msg) = camera.receive(|h, bytes| {
+            h.mode().map(|mode| {
+                Msg::Frame(
+                    CameraFrameMeta {
+                        len: bytes.len(),
+                        t_host_ns: h.t_host_ns,
+                        cycle_time: h.cycle_time(),
+                        sequence: h.camera_sequence(),
+                        mode,
+                        dropped: h.dropped,
+                    },
+                    bytes.to_vec(),
+                )
+            })
         })? {
-            r?;
-            report.frames += 1;
+            match msg {
+                Some(m) => {
+                    report.frames += 1;
+                    let _ = tx.send(m);
+                }
+                None => log::warn!("a camera frame with an unknown video mode: skipped"),
+            }
             any = true;
         }
         if !any {
@@ -211,7 +294,11 @@ fn recording_dir(socket: &Path) -> Result<Option<PathBuf>, String> {
     let reply = client::request(socket, Request::Status, Duration::from_secs(5))
         .map_err(|e| e.to_string())?;
     let rec = &reply["status"]["recording"];
-    let rec = if rec.is_null() { &reply["recording"] } else { rec };
+    let rec = if rec.is_null() {
+        &reply["recording"]
+    } else {
+        rec
+    };
     if rec["state"] == "recording" {
         Ok(rec["run_dir"].as_str().map(PathBuf::from))
     } else {

@@ -11,6 +11,7 @@
 //! - `run`: one run, tying the above together in arrival order.
 
 pub mod camera;
+pub mod camera_clock;
 pub mod geotag;
 pub mod graph;
 pub mod lidar;

@@ -70,6 +70,8 @@ pub struct FrameRecord {
     pub cycle_time_ns: Option<u64>,
     /// Bytes of the frame.
     pub len: usize,
+    /// The cycle-time stamp unwrapped, seconds (for the camera clock model).
+    pub cycle_s: Option<f64>,
     /// Exposure on the LIDAR timeline, microseconds (once the LIDAR clock is known).
     pub t_us: Option<f64>,
     /// The tag when the frame was first tagged.
@@ -198,6 +200,7 @@ pub struct FusionRun {
     last_datagram_host_ns: Option<u64>,
     last_sequence: Option<u32>,
     last_frame_host_ns: Option<u64>,
+    camera_clock: super::camera_clock::CameraClock,
     /// Time per stage.
     pub times: StageTimes,
 }
@@ -223,6 +226,7 @@ impl FusionRun {
             last_datagram_host_ns: None,
             last_sequence: None,
             last_frame_host_ns: None,
+            camera_clock: Default::default(),
             times: StageTimes::default(),
         })
     }
@@ -298,7 +302,10 @@ impl FusionRun {
             self.last_sequence = Some(seq);
         }
         self.last_frame_host_ns = Some(meta.t_host_ns);
-        let t_us = self.exposure_us(meta.t_host_ns, meta.len);
+        let cycle_s = meta
+            .cycle_time
+            .map(|c| self.camera_clock.observe(c.to_secs_f64(), meta.t_host_ns));
+        let t_us = self.exposure_us(meta.t_host_ns, cycle_s, meta.len);
         self.frames.push(FrameRecord {
             frame_id,
             t_host_ns: meta.t_host_ns,
@@ -307,6 +314,7 @@ impl FusionRun {
                 .cycle_time
                 .map(|c| (c.to_secs_f64() * 1e9).round() as u64),
             len: meta.len,
+            cycle_s,
             t_us,
             online: None,
             final_tag: None,
@@ -365,7 +373,7 @@ impl FusionRun {
         let t0 = Instant::now();
         for i in 0..self.frames.len() {
             let f = &self.frames[i];
-            let t_us = self.exposure_us(f.t_host_ns, f.len);
+            let t_us = self.exposure_us(f.t_host_ns, f.cycle_s, f.len);
             let tag = t_us.and_then(|t| self.tag_at(t));
             let f = &mut self.frames[i];
             f.t_us = t_us.or(f.t_us);
@@ -426,8 +434,13 @@ impl FusionRun {
         self.camera.stats
     }
 
-    fn exposure_us(&self, t_host_ns: u64, len: usize) -> Option<f64> {
-        let arrival_us = self.lidar.sensor_us(t_host_ns)?;
+    /// Exposure on the LIDAR timeline: the arrival (from the camera clock model when the frame
+    /// has a cycle-time stamp, else its host stamp) minus the transfer delay.
+    fn exposure_us(&self, t_host_ns: u64, cycle_s: Option<f64>, len: usize) -> Option<f64> {
+        let arrival_ns = cycle_s
+            .and_then(|x| self.camera_clock.arrival_ns(x))
+            .unwrap_or(t_host_ns);
+        let arrival_us = self.lidar.sensor_us(arrival_ns)?;
         Some(arrival_us - (READOUT_S + len as f64 / BUS_BYTES_PER_S) * 1e6)
     }
 
@@ -504,7 +517,9 @@ impl FusionRun {
         let last = self.graph.last_t_us();
         while let Some(&i) = self.untagged.front() {
             let f = &self.frames[i];
-            let t_us = f.t_us.or_else(|| self.exposure_us(f.t_host_ns, f.len));
+            let t_us = f
+                .t_us
+                .or_else(|| self.exposure_us(f.t_host_ns, f.cycle_s, f.len));
             let ready = match (t_us, last) {
                 (Some(t), Some(l)) => all || t <= l,
                 _ => false,
