@@ -64,16 +64,42 @@ impl CameraClock {
     /// The undelayed host arrival time (ns) of a frame with unwrapped cycle time `x`.
     pub fn arrival_ns(&self, x: f64) -> Option<u64> {
         let (x0, y0) = self.origin?;
-        let b = self.rate();
-        let a = self
-            .pairs
-            .iter()
-            .map(|(dx, dy)| dy - b * dx)
-            .fold(f64::INFINITY, f64::min);
+        // Pass 1: the line through everything, moved down to the lower envelope. Pass 2: the
+        // line through the frames within INLIER_S of that envelope only (late frames would
+        // tilt it), moved down to their envelope.
+        let b0 = self.rate();
+        let a0 = self.envelope(b0, |_| true);
+        let inlier = |(dx, dy): &(f64, f64)| dy - b0 * dx - a0 < INLIER_S;
+        let (mut n, mut sx, mut sy, mut sxx, mut sxy) = (0.0, 0.0, 0.0, 0.0, 0.0);
+        for p in self.pairs.iter().filter(|p| inlier(p)) {
+            n += 1.0;
+            sx += p.0;
+            sy += p.1;
+            sxx += p.0 * p.0;
+            sxy += p.0 * p.1;
+        }
+        let vx = sxx - sx * sx / n;
+        let b = if n >= 2.0 && vx > 1e-6 {
+            (sxy - sx * sy / n) / vx
+        } else {
+            b0
+        };
+        let a = self.envelope(b, inlier);
         let host_s = y0 + a + b * (x - x0);
         (host_s.is_finite() && host_s > 0.0).then(|| (host_s * 1e9).round() as u64)
     }
+
+    fn envelope(&self, b: f64, keep: impl Fn(&(f64, f64)) -> bool) -> f64 {
+        self.pairs
+            .iter()
+            .filter(|p| keep(p))
+            .map(|(dx, dy)| dy - b * dx)
+            .fold(f64::INFINITY, f64::min)
+    }
 }
+
+/// Frames delivered within this of the envelope count as undelayed (scheduling jitter).
+const INLIER_S: f64 = 0.002;
 
 #[cfg(test)]
 mod tests {
