@@ -429,7 +429,13 @@ fn write_cart_config(
     set(&mut noise, "pnp_range_sigma_m", 0.01.into());
     let mut recording = table(&mut doc, "recording")?;
     set(&mut recording, "directory", p(runs));
+    // Room for a second of frames per subscriber at the replay speed: fusion takes them out of
+    // shared memory promptly, but a loaded machine can stall it. (The reservation is for the
+    // mode's largest frame; only the bytes actually written are ever touched.)
+    let buffer_frames = ((10.0 * speed).ceil() as i64).clamp(8, 64);
     let mut ipc = table(&mut doc, "ipc")?;
+    set(&mut ipc, "camera_buffer_frames", buffer_frames.into());
+    set(&mut ipc, "max_subscribers", 2.into());
     set(
         &mut ipc,
         "service_prefix",
@@ -533,11 +539,12 @@ fn report(
     let _ = writeln!(
         o,
         "time: streamed at {speed}x in {stream_s:.1} s; acquisition + fusion {acquire_s:.1} s \
-         (fusion CPU: LIDAR {:.1} s, markers {:.1} s, smoother {:.1} s, database {:.1} s); demo \
-         wall time {wall_s:.1} s",
+         (fusion CPU: LIDAR {:.1} s, markers {:.1} s, smoother {:.1} s, database {:.1} s; fusion \
+         peak memory {:.0} MiB); demo wall time {wall_s:.1} s",
         summary["lidar_s"].as_f64().unwrap_or(0.0),
         summary["markers_s"].as_f64().unwrap_or(0.0),
         summary["smoother_s"].as_f64().unwrap_or(0.0),
         summary["database_s"].as_f64().unwrap_or(0.0),
+        summary["peak_rss_mib"].as_f64().unwrap_or(f64::NAN),
     );
 }

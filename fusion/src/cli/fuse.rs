@@ -95,6 +95,7 @@ struct Summary {
     database_s: f64,
     subscriber_dropped_packets: u64,
     subscriber_dropped_frames: u64,
+    peak_rss_mib: Option<f64>,
     truth: Option<TruthReport>,
 }
 
@@ -243,6 +244,7 @@ pub fn run(args: FuseArgs) -> anyhow::Result<ExitCode> {
         database_s,
         subscriber_dropped_packets: dropped_packets,
         subscriber_dropped_frames: dropped_frames,
+        peak_rss_mib: peak_rss_mib(),
         truth,
     };
     if args.json {
@@ -251,6 +253,14 @@ pub fn run(args: FuseArgs) -> anyhow::Result<ExitCode> {
         println!("{}", serde_json::to_string_pretty(&summary)?);
     }
     Ok(ExitCode::SUCCESS)
+}
+
+/// The process's peak resident set (VmHWM), MiB.
+fn peak_rss_mib() -> Option<f64> {
+    let status = std::fs::read_to_string("/proc/self/status").ok()?;
+    let line = status.lines().find(|l| l.starts_with("VmHWM:"))?;
+    let kib: f64 = line.split_whitespace().nth(1)?.parse().ok()?;
+    Some(kib / 1024.0)
 }
 
 fn write_graph(fusion: &FusionRun, path: &Path) -> anyhow::Result<()> {

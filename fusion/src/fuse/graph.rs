@@ -236,6 +236,17 @@ impl RunGraph {
 
     fn add_keyframe_now(&mut self, k: &KeyframeFactor) -> Result<KeyframeOutcome, GraphError> {
         let surveyed = self.survey.get(&k.marker).copied();
+        if surveyed.is_none() && !self.landmarks.contains_key(&k.marker) {
+            log::warn!(
+                "marker {} is not in the survey: {}",
+                k.marker,
+                if self.config.add_unknown {
+                    "added as a landmark without a prior"
+                } else {
+                    "its measurements are ignored"
+                }
+            );
+        }
         if surveyed.is_none() && !self.config.add_unknown {
             self.unknown_ignored += 1;
             return Ok(KeyframeOutcome::UnknownIgnored);

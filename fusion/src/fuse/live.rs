@@ -114,6 +114,41 @@ pub fn run_live(
     })
 }
 
+/// The daemon's recording state, polled by its own thread so that a slow control-socket
+/// reply never holds up the emptying of shared memory.
+#[derive(Debug, Default)]
+struct RecordingWatch {
+    /// `Some(dir)` while the daemon records to `dir`.
+    current: std::sync::Mutex<Option<Option<PathBuf>>>,
+    done: AtomicBool,
+}
+
+impl RecordingWatch {
+    fn poll(&self, socket: &Path) {
+        while !self.done.load(Ordering::Acquire) {
+            match recording_dir(socket) {
+                Ok(state) => {
+                    if let Ok(mut c) = self.current.lock() {
+                        *c = Some(state);
+                    }
+                }
+                Err(e) => log::warn!("daemon status: {e}"),
+            }
+            // Short sleeps, so the thread ends promptly.
+            for _ in 0..10 {
+                if self.done.load(Ordering::Acquire) {
+                    return;
+                }
+                std::thread::sleep(FLUSH_INTERVAL / 10);
+            }
+        }
+    }
+
+    fn get(&self) -> Option<Option<PathBuf>> {
+        self.current.lock().ok().and_then(|c| c.clone())
+    }
+}
+
 /// Takes samples out of shared memory until the run stops.
 fn subscribe_loop(
     socket: &Path,
@@ -122,6 +157,28 @@ fn subscribe_loop(
     camera: &mut CameraSubscriber,
     tx: &crossbeam_channel::Sender<Msg>,
     report: &mut LiveReport,
+) -> Result<(), LiveError> {
+    let watch = RecordingWatch::default();
+    std::thread::scope(|scope| {
+        let watcher = std::thread::Builder::new()
+            .name("daemon-status".to_owned())
+            .spawn_scoped(scope, || watch.poll(socket));
+        let result = take_samples(stop, lidar, camera, tx, report, &watch);
+        watch.done.store(true, Ordering::Release);
+        if let Ok(w) = watcher {
+            let _ = w.join();
+        }
+        result
+    })
+}
+
+fn take_samples(
+    stop: &Arc<AtomicBool>,
+    lidar: &mut LidarSubscriber,
+    camera: &mut CameraSubscriber,
+    tx: &crossbeam_channel::Sender<Msg>,
+    report: &mut LiveReport,
+    watch: &RecordingWatch,
 ) -> Result<(), LiveError> {
     let mut seen_recording = false;
     let mut next_check = Instant::now();
@@ -139,20 +196,19 @@ fn subscribe_loop(
         }
         if Instant::now() >= next_check {
             next_check = Instant::now() + FLUSH_INTERVAL;
-            match recording_dir(socket) {
-                Ok(Some(dir)) if !seen_recording => {
+            match watch.get() {
+                Some(Some(dir)) if !seen_recording => {
                     seen_recording = true;
                     report.run_dir = Some(dir.clone());
                     let _ = tx.send(Msg::RunDir(dir));
                 }
-                Ok(None) if seen_recording => {
+                Some(None) if seen_recording => {
                     // The run was stopped: what the daemon published before the stop is in
                     // the services' buffers; take it, then end.
                     drain(lidar, camera, tx, report)?;
                     report.stopped_by = "recording stopped";
                     break;
                 }
-                Err(e) => log::warn!("daemon status: {e}"),
                 _ => {}
             }
             let _ = tx.send(Msg::Flush);

@@ -260,6 +260,13 @@ impl FusionRun {
         let Some(step) = step else {
             return Ok(());
         };
+        self.add_scan(&step)?;
+        self.tag_ready(false);
+        Ok(())
+    }
+
+    /// A registered scan into the graph, its pose recorded, the keyframes it brackets settled.
+    fn add_scan(&mut self, step: &super::lidar::ScanStep) -> Result<(), FuseError> {
         let t0 = Instant::now();
         let motion = step.odometry.registration.map(|r| r.motion);
         let added = self.graph.add_scan(step.t_us, motion.as_ref())?;
@@ -270,14 +277,13 @@ impl FusionRun {
             id,
             t_us: step.t_us,
             t_host_ns: (clock.host_s(step.t_us) * 1e9).max(0.0) as u64,
-            online: self.graph.pose(id).unwrap_or(Pose2::identity()),
+            online: self.graph.pose(id).unwrap_or_default(),
             degenerate: step
                 .odometry
                 .registration
                 .is_some_and(|r| r.degeneracy.is_degenerate()),
         });
         self.settle_keyframes(added);
-        self.tag_ready(false);
         Ok(())
     }
 
@@ -341,18 +347,7 @@ impl FusionRun {
         let steps = self.lidar.finish();
         self.times.lidar += t0.elapsed();
         for step in steps {
-            let motion = step.odometry.registration.map(|r| r.motion);
-            let added = self.graph.add_scan(step.t_us, motion.as_ref())?;
-            let id = self.graph.len() as u64 - 1;
-            let clock = self.lidar.clock();
-            self.poses.push(PoseRecord {
-                id,
-                t_us: step.t_us,
-                t_host_ns: (clock.host_s(step.t_us) * 1e9).max(0.0) as u64,
-                online: self.graph.pose(id).unwrap_or(Pose2::identity()),
-                degenerate: false,
-            });
-            self.settle_keyframes(added);
+            self.add_scan(&step)?;
         }
         let closed = self.camera.finish();
         self.add_keyframes(closed)?;
