@@ -17,16 +17,16 @@
 //!    - every `relinearize_skip` updates, variables whose `max |δ_i|` exceeds
 //!      `relinearize_threshold` (GTSAM's 0.1) are moved, `θ_i ← θ_i ⊕ δ_i`, `δ_i ← 0`, and only
 //!      the factors touching them are relinearized;
-//!    - the normal equations are re-assembled from the cached linearizations (a scatter into a
-//!      fixed pattern) and refactored numerically with faer's sparse Cholesky;
-//!    - the **ordering** is incremental: a fresh AMD ordering is kept and extended by putting
-//!      new variables last (the newest poses, which the next updates touch, stay at the end of
-//!      the elimination, as iSAM's constrained ordering does). The ordering is recomputed with
-//!      a fresh AMD when the factor's fill exceeds `fill_factor` times its fill at the last AMD,
-//!      or when a loop closure (a new factor between two variables that already existed) makes
-//!      the old ordering stale. When an update adds no new variable or variable pair, the
-//!      symbolic factorization itself is reused.
-//!    - δ for all variables is recomputed by one forward/back substitution.
+//!    - only the columns of the Cholesky factor that change are recomputed (see
+//!      [`super::partial_cholesky`]): those of the variables of new and relinearized factors
+//!      and their ancestors in the elimination tree, eliminated last in a fresh AMD order of
+//!      their Schur complement with the new factors' variables at the very end (iSAM2's
+//!      Bayes-tree update with its constrained ordering). A loop closure to an old pose thus
+//!      costs the path from that pose to the root, not the whole graph. The whole factor is
+//!      reordered when its fill grows beyond `fill_factor` times the fill after the last
+//!      full ordering;
+//!    - δ for all variables is recomputed by one back substitution (exact, unlike ISAM2's
+//!      partial "wildfire" back substitution).
 //!
 //! # Why it converges to the batch solution
 //!
@@ -46,7 +46,8 @@ use nalgebra::{DMatrix, Matrix3};
 use super::batch::{converged, LmParams, SolveError};
 use super::factor::{Factor, Key, Linearized, Measurement, Value, Values};
 use super::graph::MissingKey;
-use super::linear::{Cholesky, NormalEquations, Ordering};
+use super::linear::{Cholesky, NormalEquations};
+use super::partial_cholesky::{LinearFactors, PartialCholesky};
 use super::se2::Pose2;
 
 /// Parameters of the incremental smoother (defaults: GTSAM ISAM2's, where it has the same
@@ -57,8 +58,8 @@ pub struct IsamParams {
     pub relinearize_threshold: f64,
     /// Check for relinearization only every this many updates (ISAM2's relinearizeSkip).
     pub relinearize_skip: usize,
-    /// Recompute the AMD ordering when `len(L) / nnz(H)` grows beyond this factor of its
-    /// value at the last AMD ordering.
+    /// Reorder the whole factor (a fresh AMD ordering) when its stored blocks grow beyond this
+    /// factor of their number after the last full ordering.
     pub fill_factor: f64,
 }
 
@@ -78,10 +79,15 @@ pub struct IsamStats {
     pub updates: usize,
     /// Updates taken by the O(1) odometry path.
     pub odometry_steps: usize,
+    /// Refactorizations (each recomputes only the changed columns).
     pub numeric_factorizations: usize,
+    /// Orderings of a refactored part (one per refactorization).
     pub symbolic_factorizations: usize,
+    /// Refactorizations that reordered the whole factor.
     pub amd_orderings: usize,
     pub relinearized_variables: usize,
+    /// Variables whose factor columns were recomputed, summed over refactorizations.
+    pub refactored_variables: usize,
 }
 
 /// The incremental smoother.
@@ -97,16 +103,14 @@ pub struct Isam {
     delta: Vec<f64>,
     offsets: Vec<usize>,
     lins: Vec<Option<Linearized>>,
-    ne: Option<NormalEquations>,
-    /// Variables or factors were added since `ne` was built.
-    structure_changed: bool,
-    chol: Option<Cholesky>,
-    /// Whether `chol` holds the numeric factor of the current linearizations.
-    factored: bool,
-    order: Vec<usize>,
-    /// Inverse of `order`, for the system `ne` was built with.
-    pos: Vec<usize>,
-    fill_at_amd: f64,
+    dims: Vec<usize>,
+    factor: PartialCholesky,
+    /// Factors from this index on are not in `factor` yet.
+    first_unfactored: usize,
+    /// Variables whose rows of `H` changed by relinearization since the last refactorization.
+    relinearized: Vec<usize>,
+    /// Stored blocks after the last full ordering (0: none yet).
+    blocks_at_full_order: usize,
     last_pose: Option<Key>,
     last_relinearization_check: usize,
     stats: IsamStats,
@@ -131,13 +135,11 @@ impl Isam {
             delta: Vec::new(),
             offsets: Vec::new(),
             lins: Vec::new(),
-            ne: None,
-            structure_changed: false,
-            chol: None,
-            factored: false,
-            order: Vec::new(),
-            pos: Vec::new(),
-            fill_at_amd: 0.0,
+            dims: Vec::new(),
+            factor: PartialCholesky::default(),
+            first_unfactored: 0,
+            relinearized: Vec::new(),
+            blocks_at_full_order: 0,
             last_pose: None,
             last_relinearization_check: 0,
             stats: IsamStats::default(),
@@ -231,7 +233,7 @@ impl Isam {
             self.delta.extend(std::iter::repeat_n(0.0, v.dim()));
             self.theta.insert(*k, *v);
             self.var_factors.push(Vec::new());
-            self.order.push(self.theta.len() - 1);
+            self.dims.push(v.dim());
             if matches!(k, Key::Pose(_)) {
                 self.last_pose = Some(*k);
             }
@@ -253,26 +255,18 @@ impl Isam {
             self.factors.push(f);
             self.lins.push(None);
         }
-        if self.theta.len() > first_new_var || self.factors.len() > first_new_factor {
-            self.structure_changed = true;
-        }
 
         if self.try_odometry_step(first_new_var, first_new_factor) {
             self.stats.odometry_steps += 1;
             return Ok(());
         }
-        let loop_closure = self.factors[first_new_factor..]
-            .iter()
-            .zip(&self.idx[first_new_factor..])
-            .zip(&self.arity[first_new_factor..])
-            .any(|((_, v), &a)| a == 2 && v[0] < first_new_var && v[1] < first_new_var);
         // Relinearization is checked at most every `relinearize_skip` updates, like ISAM2's,
         // but deferred past odometry steps (which move no δ) to the next general update.
         if self.stats.updates - self.last_relinearization_check >= self.params.relinearize_skip {
             self.last_relinearization_check = self.stats.updates;
             self.relinearize(self.params.relinearize_threshold);
         }
-        self.solve(loop_closure)
+        self.solve()
     }
 
     /// Replaces the initial values of a step's new variables by predictions from the current
@@ -371,7 +365,6 @@ impl Isam {
         let ob = self.offsets[b];
         self.delta[ob..ob + 3].copy_from_slice(db.as_slice());
         self.lins[fi] = Some(lin);
-        self.factored = false;
         true
     }
 
@@ -389,62 +382,30 @@ impl Isam {
                     .for_each(|x| *x = 0.0);
                 for &f in &self.var_factors[v] {
                     self.lins[f] = None;
+                    let vars = self.idx[f];
+                    self.relinearized.extend_from_slice(&vars[..self.arity[f]]);
                 }
                 self.stats.relinearized_variables += 1;
             }
         }
     }
 
-    /// Linearizes pending factors, refactors and solves for δ.
-    fn solve(&mut self, fresh_ordering: bool) -> Result<(), SolveError> {
-        self.factorize(fresh_ordering)?;
-        let ne = self.ne.as_ref().ok_or(SolveError::Empty)?;
-        let mut delta = ne.rhs.clone();
-        if let Some(ch) = self.chol.as_mut() {
-            ch.solve_in_place(&mut delta, 1);
-        }
-        // Back from elimination order to insertion order.
-        for (v, key) in self.theta.keys().iter().enumerate() {
-            let src = ne.offset(self.pos[v]);
-            let dst = self.offsets[v];
-            self.delta[dst..dst + key.dim()].copy_from_slice(&delta[src..src + key.dim()]);
-        }
+    /// Linearizes pending factors, refactors what changed and solves for δ.
+    fn solve(&mut self) -> Result<(), SolveError> {
+        self.factorize()?;
+        self.factor
+            .solve_delta(&self.dims, &self.offsets, &mut self.delta);
         Ok(())
     }
 
-    /// The position of each variable in the elimination order.
-    fn positions(&self) -> Vec<usize> {
-        let mut pos = vec![0usize; self.order.len()];
-        for (p, &v) in self.order.iter().enumerate() {
-            pos[v] = p;
-        }
-        pos
+    /// Whether the factor holds every variable and factor at the current linearizations.
+    fn is_factored(&self) -> bool {
+        self.first_unfactored == self.factors.len()
+            && self.relinearized.is_empty()
+            && self.factor.len() == self.theta.len()
     }
 
-    /// The normal equations assembled directly in elimination order, so the factorization
-    /// needs no permutation (faer would otherwise permute H on every numeric factorization).
-    fn permuted_system(&self, pos: &[usize]) -> NormalEquations {
-        let mut dims = vec![0usize; pos.len()];
-        for (v, k) in self.theta.keys().iter().enumerate() {
-            dims[pos[v]] = k.dim();
-        }
-        let idx: Vec<[usize; 2]> = self.idx.iter().map(|v| [pos[v[0]], pos[v[1]]]).collect();
-        NormalEquations::new(&dims, &idx, &self.arity)
-    }
-
-    /// A fresh AMD ordering of the whole pattern, as a variable order.
-    fn fresh_order(&mut self) -> Result<(), SolveError> {
-        let dims: Vec<usize> = self.theta.keys().iter().map(|k| k.dim()).collect();
-        let natural = NormalEquations::new(&dims, &self.idx, &self.arity);
-        let amd = Cholesky::analyze(&natural, &Ordering::Amd)?;
-        self.stats.symbolic_factorizations += 1;
-        self.stats.amd_orderings += 1;
-        self.order = amd.block_order(&natural);
-        self.fill_at_amd = amd.factor_len() as f64 / natural.nnz() as f64;
-        Ok(())
-    }
-
-    fn factorize(&mut self, fresh_ordering: bool) -> Result<(), SolveError> {
+    fn factorize(&mut self) -> Result<(), SolveError> {
         if self.theta.is_empty() {
             return Err(SolveError::Empty);
         }
@@ -456,47 +417,50 @@ impl Isam {
                 })?);
             }
         }
-        if self.ne.is_none() || self.structure_changed {
-            let amd = fresh_ordering || self.fill_at_amd == 0.0;
-            if amd {
-                self.fresh_order()?;
-            }
-            let mut pos = self.positions();
-            let mut ne = self.permuted_system(&pos);
-            // New factors between already-connected variables keep the pattern, and with it
-            // the symbolic factorization.
-            let reuse =
-                matches!((&self.chol, &self.ne), (Some(_), Some(old)) if old.same_pattern(&ne));
-            if !reuse {
-                let mut ch = Cholesky::analyze(&ne, &Ordering::Identity)?;
-                self.stats.symbolic_factorizations += 1;
-                let fill = ch.factor_len() as f64 / ne.nnz() as f64;
-                if !amd && fill > self.params.fill_factor * self.fill_at_amd {
-                    self.fresh_order()?;
-                    pos = self.positions();
-                    ne = self.permuted_system(&pos);
-                    ch = Cholesky::analyze(&ne, &Ordering::Identity)?;
-                    self.stats.symbolic_factorizations += 1;
-                }
-                self.chol = Some(ch);
-            }
-            self.pos = pos;
-            self.ne = Some(ne);
-            self.structure_changed = false;
+        // The variables of new factors go last (iSAM2's constrained ordering).
+        let mut last: Vec<usize> = Vec::new();
+        for f in self.first_unfactored..self.factors.len() {
+            last.extend_from_slice(&self.idx[f][..self.arity[f]]);
         }
-        let ne = self.ne.as_mut().ok_or(SolveError::Empty)?;
-        ne.clear();
-        for (i, lin) in self.lins.iter().enumerate() {
-            if let Some(lin) = lin {
-                let v = self.idx[i];
-                ne.add(i, &[self.pos[v[0]], self.pos[v[1]]][..self.arity[i]], lin);
+        last.sort_unstable();
+        last.dedup();
+        let full = self.blocks_at_full_order == 0
+            || self.factor.blocks() as f64
+                > self.params.fill_factor * self.blocks_at_full_order as f64;
+        let affected: Vec<usize> = if full {
+            self.factor.clear();
+            (0..self.theta.len()).collect()
+        } else {
+            let mut a = std::mem::take(&mut self.relinearized);
+            a.extend_from_slice(&last);
+            a.extend(self.factor.len()..self.theta.len());
+            a
+        };
+        let sys = LinearFactors {
+            lins: &self.lins,
+            vars: &self.idx,
+            arity: &self.arity,
+            var_factors: &self.var_factors,
+            dims: &self.dims,
+        };
+        let done = match self.factor.refactor(&sys, &affected, &last) {
+            Ok(done) => done,
+            Err(e) => {
+                // A failed elimination leaves the factor half-built: start over next time.
+                self.factor.clear();
+                self.blocks_at_full_order = 0;
+                return Err(e.into());
             }
-        }
-        if let Some(ch) = self.chol.as_mut() {
-            ch.factorize(ne)?;
+        };
+        self.relinearized.clear();
+        self.first_unfactored = self.factors.len();
+        if full {
+            self.blocks_at_full_order = done.blocks.max(1);
+            self.stats.amd_orderings += 1;
         }
         self.stats.numeric_factorizations += 1;
-        self.factored = true;
+        self.stats.symbolic_factorizations += 1;
+        self.stats.refactored_variables += done.eliminated;
         Ok(())
     }
 
@@ -508,7 +472,7 @@ impl Isam {
         let mut it = 0;
         while it < params.max_iterations {
             self.relinearize(0.0);
-            self.solve(false)?;
+            self.solve()?;
             it += 1;
             let new_error = self.error();
             let done = converged(params, error, new_error);
@@ -528,12 +492,17 @@ impl Isam {
             .theta
             .position(key)
             .ok_or(SolveError::UnknownKey(*key))?;
-        if !self.factored || self.ne.is_none() || self.structure_changed {
-            self.factorize(false)?;
+        if !self.is_factored() {
+            // δ is already exact (the odometry path); this refactorization only brings the
+            // new variables into the factor, and recomputes the same δ.
+            self.solve()?;
         }
-        let ne = self.ne.as_ref().ok_or(SolveError::Empty)?;
-        let ch = self.chol.as_mut().ok_or(SolveError::Empty)?;
-        Ok(block_of_inverse(ne, ch, self.pos[v], key.dim()))
+        let d = key.dim();
+        let m = self
+            .factor
+            .inverse_block(v, d)
+            .ok_or(SolveError::UnknownKey(*key))?;
+        Ok(DMatrix::from_fn(d, d, |r, c| m[(r, c)]))
     }
 
     /// The marginal covariance of the latest pose.

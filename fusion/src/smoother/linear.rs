@@ -28,6 +28,9 @@ pub enum LinearError {
     Indefinite,
     #[error("sparse factorization failed: {0}")]
     Faer(String),
+    /// A factor's linearization was asked for before it was computed (a smoother bug).
+    #[error("factor {0} has no linearization to factor")]
+    Unlinearized(usize),
 }
 
 /// Block-sparse normal equations on a fixed pattern.

@@ -5,6 +5,7 @@
 //! - [`noise`], [`factor`]: noise models, keys, values, factors;
 //! - [`graph`]: the graph as data and its error;
 //! - [`linear`]: the sparse normal equations and their Cholesky factor (faer);
+//! - [`partial_cholesky`]: the incremental smoother's factor, refactored only where it changes;
 //! - [`batch`], [`isam`], [`marginals`]: optimizers and covariances;
 //! - [`io`]: graph files (g2o, GTSAM's dataset format, truthcart's own).
 
@@ -16,6 +17,7 @@ pub mod isam;
 pub mod linear;
 pub mod marginals;
 pub mod noise;
+pub mod partial_cholesky;
 pub mod se2;
 
 pub use batch::{gauss_newton, levenberg_marquardt, LmParams, SolveError, SolveReport};
