@@ -377,3 +377,66 @@ fn smoother_rejected_update_leaves_the_smoother_unchanged() {
     // Prior 0.1² plus odometry 0.1² along x.
     assert!((c[(0, 0)] - 0.02).abs() < 1e-12, "{c}");
 }
+
+/// The synthetic loop with loop-closure between factors on its second lap (each second-lap
+/// pose to the same place on the first lap), so updates also add factors between old poses.
+fn synthetic_loop_with_closures(seed: u64) -> FactorGraph {
+    let mut g = synthetic_loop(seed);
+    let lap = 2 * (10 + 6) * 2;
+    let poses = g
+        .initial
+        .keys()
+        .iter()
+        .filter(|k| matches!(k, Key::Pose(_)))
+        .count();
+    for i in (lap..poses).step_by(5) {
+        g.add(
+            Factor::between_pose2(
+                (i - lap) as u64,
+                i as u64,
+                Pose2::identity(),
+                NoiseModel::from_sigmas(&[0.1, 0.1, 0.05]).unwrap(),
+            )
+            .unwrap(),
+        );
+    }
+    g
+}
+
+#[test]
+fn smoother_partial_refactorization_equals_full_refactorization() {
+    let g = synthetic_loop_with_closures(11);
+    // fill_factor 0 reorders and refactors the whole factor on every general update.
+    let mut full = Isam::new(IsamParams {
+        fill_factor: 0.0,
+        ..IsamParams::default()
+    });
+    let mut partial = Isam::new(IsamParams::default());
+    for mut step in g.incremental_steps() {
+        partial.predict(&mut step);
+        full.update(step.factors.clone(), step.values.clone())
+            .unwrap();
+        partial.update(step.factors, step.values).unwrap();
+        let rel = max_relative_difference(&partial.estimate(), &full.estimate());
+        assert!(rel < 1e-9, "partial vs full refactorization: {rel}");
+    }
+    let (a, b) = (
+        partial.latest_pose_covariance().unwrap(),
+        full.latest_pose_covariance().unwrap(),
+    );
+    assert!((a - b).norm() <= 1e-9 * b.norm(), "{a} vs {b}");
+    let landmark = Key::Landmark(3);
+    let (a, b) = (
+        partial.marginal_covariance(&landmark).unwrap(),
+        full.marginal_covariance(&landmark).unwrap(),
+    );
+    assert!((&a - &b).norm() <= 1e-9 * b.norm(), "{a} vs {b}");
+    let (ps, fs) = (partial.stats(), full.stats());
+    assert!(fs.amd_orderings + 1 >= fs.numeric_factorizations, "{fs:?}");
+    assert!(ps.amd_orderings < ps.numeric_factorizations / 4, "{ps:?}");
+    // Loop closures re-eliminate the path to the root, not the whole graph.
+    assert!(
+        2 * ps.refactored_variables < fs.refactored_variables,
+        "{ps:?} vs {fs:?}"
+    );
+}
