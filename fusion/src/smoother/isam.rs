@@ -256,17 +256,31 @@ impl Isam {
             self.lins.push(None);
         }
 
-        if self.try_odometry_step(first_new_var, first_new_factor) {
+        // Relinearization is checked every `relinearize_skip` updates, like ISAM2's. An
+        // odometry step moves no existing δ, so it stays on the O(1) path unless the check is
+        // due and finds a variable to move (the first check after a loop closure): otherwise
+        // the poses a closure moved would stay linearized at their old estimates until the
+        // next marker sighting, or to the end of the run.
+        let due =
+            self.stats.updates - self.last_relinearization_check >= self.params.relinearize_skip;
+        if due {
+            self.last_relinearization_check = self.stats.updates;
+        }
+        let threshold = self.params.relinearize_threshold;
+        let relinearize = due && self.needs_relinearization(threshold);
+        if !relinearize && self.try_odometry_step(first_new_var, first_new_factor) {
             self.stats.odometry_steps += 1;
             return Ok(());
         }
-        // Relinearization is checked at most every `relinearize_skip` updates, like ISAM2's,
-        // but deferred past odometry steps (which move no δ) to the next general update.
-        if self.stats.updates - self.last_relinearization_check >= self.params.relinearize_skip {
-            self.last_relinearization_check = self.stats.updates;
-            self.relinearize(self.params.relinearize_threshold);
+        if relinearize {
+            self.relinearize(threshold);
         }
         self.solve()
+    }
+
+    /// Whether some variable's delta exceeds `threshold`.
+    fn needs_relinearization(&self, threshold: f64) -> bool {
+        self.delta.iter().any(|x| x.abs() > threshold)
     }
 
     /// Replaces the initial values of a step's new variables by predictions from the current
