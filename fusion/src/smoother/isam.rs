@@ -41,7 +41,7 @@
 //! Marginal covariances come from the current Cholesky factor by solving `H X = E_k` for the
 //! block columns of the variable asked for (never the whole inverse).
 
-use nalgebra::{DMatrix, Matrix3};
+use nalgebra::{DMatrix, Matrix3, Vector3};
 
 use super::batch::{converged, LmParams, SolveError};
 use super::factor::{Factor, Key, Linearized, Measurement, Value, Values};
@@ -111,6 +111,8 @@ pub struct Isam {
     relinearized: Vec<usize>,
     /// Stored blocks after the last full ordering (0: none yet).
     blocks_at_full_order: usize,
+    /// `delta` of the factored variables is older than the factor (see [`Isam::solve`]).
+    delta_stale: bool,
     last_pose: Option<Key>,
     last_relinearization_check: usize,
     stats: IsamStats,
@@ -140,6 +142,7 @@ impl Isam {
             first_unfactored: 0,
             relinearized: Vec::new(),
             blocks_at_full_order: 0,
+            delta_stale: false,
             last_pose: None,
             last_relinearization_check: 0,
             stats: IsamStats::default(),
@@ -161,17 +164,46 @@ impl Isam {
         &self.theta
     }
 
-    fn var_value(&self, v: usize) -> Value {
+    /// `δ_v`, padded to 3 components.
+    fn delta_vector(&self, v: usize) -> Vector3<f64> {
+        if self.delta_stale {
+            if let Some(d) = self.factor.delta_of(v) {
+                return d;
+            }
+        }
         let o = self.offsets[v];
+        let mut d = Vector3::zeros();
+        for (k, x) in self.delta[o..o + self.dims[v]].iter().enumerate() {
+            d[k] = *x;
+        }
+        d
+    }
+
+    fn var_value(&self, v: usize) -> Value {
         let val = self.theta.values_slice()[v];
-        val.retract(&self.delta[o..o + val.dim()])
+        val.retract(&self.delta_vector(v).as_slice()[..val.dim()])
+    }
+
+    /// Back-substitutes δ for every variable if the last refactorization left it pending.
+    fn refresh_delta(&mut self) {
+        if self.delta_stale {
+            self.factor
+                .solve_delta(&self.dims, &self.offsets, &mut self.delta);
+            self.delta_stale = false;
+        }
     }
 
     /// The current estimate `θ ⊕ δ` of every variable.
     pub fn estimate(&self) -> Values {
+        let mut delta = self.delta.clone();
+        if self.delta_stale {
+            self.factor
+                .solve_delta(&self.dims, &self.offsets, &mut delta);
+        }
         let mut out = self.theta.clone();
-        for v in 0..self.theta.len() {
-            out.set_at(v, self.var_value(v));
+        for (v, val) in self.theta.values_slice().iter().enumerate() {
+            let o = self.offsets[v];
+            out.set_at(v, val.retract(&delta[o..o + val.dim()]));
         }
         out
     }
@@ -279,7 +311,8 @@ impl Isam {
     }
 
     /// Whether some variable's delta exceeds `threshold`.
-    fn needs_relinearization(&self, threshold: f64) -> bool {
+    fn needs_relinearization(&mut self, threshold: f64) -> bool {
+        self.refresh_delta();
         self.delta.iter().any(|x| x.abs() > threshold)
     }
 
@@ -369,8 +402,7 @@ impl Isam {
             return false;
         };
         // A_b δ_b = -(b + A_a δ_a): A_b is square and invertible (R times a rotation).
-        let oa = self.offsets[a];
-        let da = nalgebra::Vector3::new(self.delta[oa], self.delta[oa + 1], self.delta[oa + 2]);
+        let da = self.delta_vector(a);
         let rhs = -(nalgebra::Vector3::new(lin.residual[0], lin.residual[1], lin.residual[2])
             + lin.jacobians[0] * da);
         let Some(db) = lin.jacobians[1].lu().solve(&rhs) else {
@@ -385,6 +417,7 @@ impl Isam {
     /// Moves variables whose delta exceeds `threshold` into θ and marks their factors for
     /// relinearization.
     fn relinearize(&mut self, threshold: f64) {
+        self.refresh_delta();
         for v in 0..self.theta.len() {
             let o = self.offsets[v];
             let val = self.theta.values_slice()[v];
@@ -404,11 +437,13 @@ impl Isam {
         }
     }
 
-    /// Linearizes pending factors, refactors what changed and solves for δ.
+    /// Linearizes pending factors and refactors what changed. δ is back-substituted lazily:
+    /// the latest pose's estimate needs only the path to its root (see
+    /// [`PartialCholesky::delta_of`]); the full back substitution runs when every δ is
+    /// needed (the relinearization check, [`Isam::estimate`]).
     fn solve(&mut self) -> Result<(), SolveError> {
         self.factorize()?;
-        self.factor
-            .solve_delta(&self.dims, &self.offsets, &mut self.delta);
+        self.delta_stale = true;
         Ok(())
     }
 

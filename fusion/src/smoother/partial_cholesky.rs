@@ -179,14 +179,13 @@ impl PartialCholesky {
             let l = local.get(v).copied().unwrap_or(NONE);
             (l != NONE).then_some(l)
         }))?;
-        let mut done = vec![false; m];
         for &lp in &order {
             let p = top[lp];
             let diag = schur.diag[lp];
             let l = diag.cholesky().ok_or(LinearError::Indefinite)?.l();
             let rows: Vec<(usize, Matrix3<f64>)> = std::mem::take(&mut schur.adj[lp])
                 .into_iter()
-                .filter(|(i, _)| !done[*i])
+                .filter(|(i, _)| !schur.done[*i])
                 .map(|(i, s_ip)| {
                     // L_ip = S_ip L_pp⁻ᵀ, i.e. L_pp L_ipᵀ = S_ipᵀ.
                     let lt = l
@@ -198,7 +197,7 @@ impl PartialCholesky {
             let yp = l
                 .solve_lower_triangular(&schur.rhs[lp])
                 .unwrap_or_else(Vector3::zeros);
-            done[lp] = true;
+            schur.done[lp] = true;
             schur.subtract_outer(&rows, &yp);
             self.pos[p] = self.next_pos;
             self.next_pos += 1;
@@ -238,11 +237,55 @@ impl PartialCholesky {
         }
     }
 
+    /// Whether variable `v` is in the factor.
+    pub fn contains(&self, v: usize) -> bool {
+        self.pos.get(v).is_some_and(|&p| p != NONE)
+    }
+
+    /// `δ_v` alone (padded to 3): the rows of a column are its ancestors, so only the path
+    /// from `v` to its root is back-substituted. For the newest pose, which the ordering keeps
+    /// near the root, this is a few blocks.
+    pub fn delta_of(&self, v: usize) -> Option<Vector3<f64>> {
+        if !self.contains(v) {
+            return None;
+        }
+        let mut path = vec![v];
+        let mut u = self.parent[v];
+        while u != NONE {
+            path.push(u);
+            u = self.parent[u];
+        }
+        // Positions increase along the path, so a row is found by binary search.
+        let path_pos: Vec<usize> = path.iter().map(|&u| self.pos[u]).collect();
+        let mut x = vec![Vector3::zeros(); path.len()];
+        for c in (0..path.len()).rev() {
+            let u = path[c];
+            x[c] = self.back_step_with(u, self.y[u], |i| {
+                path_pos
+                    .binary_search(&self.pos[i])
+                    .map(|k| x[k])
+                    .unwrap_or_else(|_| Vector3::zeros())
+            });
+        }
+        Some(x[0])
+    }
+
     fn back_step(&self, v: usize, rhs: Vector3<f64>, x: &[Vector3<f64>]) -> Vector3<f64> {
+        self.back_step_with(v, rhs, |i| x[i])
+    }
+
+    /// `x_v = L_vv⁻ᵀ (rhs - Σ_i L_ivᵀ x_i)`. The triangular solve cannot fail: the diagonal
+    /// of a Cholesky factor is positive.
+    fn back_step_with(
+        &self,
+        v: usize,
+        rhs: Vector3<f64>,
+        x: impl Fn(usize) -> Vector3<f64>,
+    ) -> Vector3<f64> {
         let col = &self.cols[v];
         let mut r = rhs;
         for (i, b) in &col.rows {
-            r -= b.transpose() * x[*i];
+            r -= b.transpose() * x(*i);
         }
         col.diag
             .transpose()
@@ -294,6 +337,10 @@ struct Schur {
     /// `adj[k]`: blocks `(i, S_ik)` (rows of variable i, columns of variable k).
     adj: Vec<Vec<(usize, Matrix3<f64>)>>,
     rhs: Vec<Vector3<f64>>,
+    /// Eliminated variables (their blocks left in neighbours' lists are dropped lazily).
+    done: Vec<bool>,
+    /// Scratch: position of each variable in the list being updated (`NONE` elsewhere).
+    slot: Vec<usize>,
 }
 
 impl Schur {
@@ -312,6 +359,8 @@ impl Schur {
             diag,
             adj: vec![Vec::new(); m],
             rhs: vec![Vector3::zeros(); m],
+            done: vec![false; m],
+            slot: vec![NONE; m],
         }
     }
 
@@ -327,15 +376,39 @@ impl Schur {
         }
     }
 
-    /// `S -= C Cᵀ` and `rhs -= C y` for a column `C` of blocks `(i, C_i)`.
+    /// `S -= C Cᵀ` and `rhs -= C y` for a column `C` of blocks `(i, C_i)` (the update of
+    /// one elimination step). Each updated list is scattered into `slot` first, so a pivot with
+    /// `d` neighbours costs `O(d²)` block products and no searching.
     fn subtract_outer(&mut self, col: &[(usize, Matrix3<f64>)], y: &Vector3<f64>) {
-        for (a, (i, ci)) in col.iter().enumerate() {
+        for (i, ci) in col {
             self.rhs[*i] -= ci * y;
             self.diag[*i] -= ci * ci.transpose();
-            for (k, ck) in &col[a + 1..] {
-                let b = -(ci * ck.transpose());
-                Self::add_one(&mut self.adj[*k], *i, &b);
-                Self::add_one(&mut self.adj[*i], *k, &b.transpose());
+        }
+        if col.len() < 2 {
+            return;
+        }
+        for (k, ck) in col {
+            let done = &self.done;
+            let list = &mut self.adj[*k];
+            list.retain(|(j, _)| !done[*j]);
+            for (p, (j, _)) in list.iter().enumerate() {
+                self.slot[*j] = p;
+            }
+            for (i, ci) in col {
+                if i == k {
+                    continue;
+                }
+                let b = ci * ck.transpose();
+                match self.slot[*i] {
+                    NONE => {
+                        self.slot[*i] = list.len();
+                        list.push((*i, -b));
+                    }
+                    p => list[p].1 -= b,
+                }
+            }
+            for (j, _) in list.iter() {
+                self.slot[*j] = NONE;
             }
         }
     }
