@@ -246,28 +246,37 @@ impl PartialCholesky {
     /// from `v` to its root is back-substituted. For the newest pose, which the ordering keeps
     /// near the root, this is a few blocks.
     pub fn delta_of(&self, v: usize) -> Option<Vector3<f64>> {
+        let path = self.path_to_root(v)?;
+        let y: Vec<Vector3<f64>> = path.vars.iter().map(|&u| self.y[u]).collect();
+        Some(self.back_substitute_path(&path, y))
+    }
+
+    /// `v` and its ancestors, bottom up (positions increase along it).
+    fn path_to_root(&self, v: usize) -> Option<Path> {
         if !self.contains(v) {
             return None;
         }
-        let mut path = vec![v];
+        let mut vars = vec![v];
         let mut u = self.parent[v];
         while u != NONE {
-            path.push(u);
+            vars.push(u);
             u = self.parent[u];
         }
-        // Positions increase along the path, so a row is found by binary search.
-        let path_pos: Vec<usize> = path.iter().map(|&u| self.pos[u]).collect();
-        let mut x = vec![Vector3::zeros(); path.len()];
-        for c in (0..path.len()).rev() {
-            let u = path[c];
-            x[c] = self.back_step_with(u, self.y[u], |i| {
-                path_pos
-                    .binary_search(&self.pos[i])
-                    .map(|k| x[k])
-                    .unwrap_or_else(|_| Vector3::zeros())
+        let pos = vars.iter().map(|&u| self.pos[u]).collect();
+        Some(Path { vars, pos })
+    }
+
+    /// `x_v` of `Lᵀ x = z` where `z` is zero off the path (`z[c]` for `path.vars[c]`).
+    fn back_substitute_path(&self, path: &Path, z: Vec<Vector3<f64>>) -> Vector3<f64> {
+        let mut x = z;
+        for c in (0..path.vars.len()).rev() {
+            let u = path.vars[c];
+            x[c] = self.back_step_with(u, x[c], |i| {
+                path.index(self.pos[i])
+                    .map_or_else(Vector3::zeros, |k| x[k])
             });
         }
-        Some(x[0])
+        x[0]
     }
 
     fn back_step(&self, v: usize, rhs: Vector3<f64>, x: &[Vector3<f64>]) -> Vector3<f64> {
@@ -294,38 +303,47 @@ impl PartialCholesky {
     }
 
     /// The `d x d` diagonal block of `H⁻¹` for variable `v`, from `d` solves `H x = e_k`.
+    /// Both triangular solves stay on the path from `v` to its root: `L⁻¹ e_k` is nonzero
+    /// only there, and `x_v` needs only its ancestors.
     pub fn inverse_block(&self, v: usize, d: usize) -> Option<Matrix3<f64>> {
-        if self.pos.get(v).copied().unwrap_or(NONE) == NONE {
-            return None;
-        }
-        let n = self.pos.len();
+        let path = self.path_to_root(v)?;
         let mut out = Matrix3::zeros();
         for k in 0..d {
-            let mut b = vec![Vector3::zeros(); n];
-            b[v][k] = 1.0;
-            for &j in &self.order {
-                if b[j] == Vector3::zeros() {
-                    continue;
-                }
-                let col = &self.cols[j];
-                let yj = col
+            let mut z = vec![Vector3::zeros(); path.vars.len()];
+            z[0][k] = 1.0;
+            for c in 0..path.vars.len() {
+                let col = &self.cols[path.vars[c]];
+                let zc = col
                     .diag
-                    .solve_lower_triangular(&b[j])
+                    .solve_lower_triangular(&z[c])
                     .unwrap_or_else(Vector3::zeros);
-                b[j] = yj;
+                z[c] = zc;
                 for (i, blk) in &col.rows {
-                    b[*i] -= blk * yj;
+                    if let Some(r) = path.index(self.pos[*i]) {
+                        z[r] -= blk * zc;
+                    }
                 }
             }
-            let mut x = vec![Vector3::zeros(); n];
-            for &j in self.order.iter().rev() {
-                x[j] = self.back_step(j, b[j], &x);
-            }
+            let x = self.back_substitute_path(&path, z);
             for r in 0..d {
-                out[(r, k)] = x[v][r];
+                out[(r, k)] = x[r];
             }
         }
         Some((out + out.transpose()) * 0.5)
+    }
+}
+
+/// A variable and its ancestors in the elimination tree, bottom up.
+struct Path {
+    vars: Vec<usize>,
+    /// Elimination positions of `vars` (increasing).
+    pos: Vec<usize>,
+}
+
+impl Path {
+    /// The index in the path of the variable at elimination position `pos`.
+    fn index(&self, pos: usize) -> Option<usize> {
+        self.pos.binary_search(&pos).ok()
     }
 }
 
