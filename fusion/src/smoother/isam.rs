@@ -14,9 +14,10 @@
 //!    unchanged: *exactly* what a full solve of the grown system would return. The new
 //!    pose is linearized at `(θ_prev ⊕ δ_prev) · z`. No factorization is touched: O(1).
 //! 2. **Any other step** (a marker's bearing-range factor, a prior, a loop closure):
-//!    - every `relinearize_skip` updates, variables whose `max |δ_i|` exceeds
-//!      `relinearize_threshold` (GTSAM's 0.1) are moved, `θ_i ← θ_i ⊕ δ_i`, `δ_i ← 0`, and only
-//!      the factors touching them are relinearized;
+//!    - every `relinearize_skip` updates (counted over all updates, as ISAM2 does; an
+//!      odometry step leaves the O(1) path when the check is due and finds a variable to move),
+//!      variables whose `max |δ_i|` exceeds `relinearize_threshold` (GTSAM's 0.1) are moved,
+//!      `θ_i ← θ_i ⊕ δ_i`, `δ_i ← 0`, and only the factors touching them are relinearized;
 //!    - only the columns of the Cholesky factor that change are recomputed (see
 //!      [`super::partial_cholesky`]): those of the variables of new and relinearized factors
 //!      and their ancestors in the elimination tree, eliminated last in a fresh AMD order of
@@ -25,8 +26,9 @@
 //!      costs the path from that pose to the root, not the whole graph. The whole factor is
 //!      reordered when its fill grows beyond `fill_factor` times the fill after the last
 //!      full ordering;
-//!    - δ for all variables is recomputed by one back substitution (exact, unlike ISAM2's
-//!      partial "wildfire" back substitution).
+//!    - δ is back-substituted exactly (not ISAM2's approximate "wildfire" partial back
+//!      substitution), lazily: the latest pose's δ needs only its path to the root; all of δ
+//!      is computed when the relinearization check or [`Isam::estimate`] needs it.
 //!
 //! # Why it converges to the batch solution
 //!
@@ -39,7 +41,8 @@
 //! as batch (tested to 1e-6 relative).
 //!
 //! Marginal covariances come from the current Cholesky factor by solving `H X = E_k` for the
-//! block columns of the variable asked for (never the whole inverse).
+//! block columns of the variable asked for, along its path to the root (never the whole
+//! inverse).
 
 use nalgebra::{DMatrix, Matrix3, Vector3};
 

@@ -382,7 +382,7 @@ impl Schur {
         }
     }
 
-    /// `S_ik += b` (and `S_ki += bᵀ`).
+    /// `S_ik += b` in the list of `k` only (the caller adds `S_ki += bᵀ` from the other side).
     fn add(&mut self, i: usize, k: usize, b: &Matrix3<f64>) {
         Self::add_one(&mut self.adj[k], i, b);
     }
