@@ -33,8 +33,8 @@ use hal::source::{CameraFrameMeta, CameraSource};
 use serde::{Deserialize, Serialize};
 use serde_json::json;
 
-use crate::lidar::LidarStats;
 use crate::ipc::CameraPublisher;
+use crate::lidar::LidarStats;
 use crate::recorder::ActiveRun;
 
 /// Consecutive source errors after which the camera is reported `dead` (it goes on being
