@@ -163,3 +163,82 @@ fn an_unknown_dictionary_lists_the_valid_names() {
     assert!(err.contains("6x6_251"), "{err}");
     assert!(err.contains("4x4_50") && err.contains("6x6_250"), "{err}");
 }
+
+/// `--intrinsics`: the image is rectified before detection, so the corners are where the
+/// lens model puts the detected (distorted) ones once undistorted; without distortion they
+/// do not move.
+#[test]
+fn intrinsics_rectify_the_image_before_detection() {
+    let dir = tempfile::tempdir().unwrap();
+    let png = dir.path().join("scene.png");
+    write_scene(
+        &png,
+        PREDEFINED_DICTIONARY_NAME::DICT_6X6_250,
+        &[(5, 100, 420, 300)],
+    );
+    let detect = |intrinsics: Option<&Path>| -> Vec<[f64; 2]> {
+        let mut cmd = truthcart();
+        cmd.args(["markers", "detect"]).arg(&png);
+        if let Some(f) = intrinsics {
+            cmd.arg("--intrinsics").arg(f);
+        }
+        let out = cmd.output().unwrap();
+        assert!(out.status.success(), "{}", stderr(&out));
+        let text = String::from_utf8_lossy(&out.stdout).into_owned();
+        let line = text.lines().next().expect("one marker");
+        line.split_whitespace().skip(1).map(parse_point).collect()
+    };
+    let raw = detect(None);
+    let pinhole = dir.path().join("pinhole.toml");
+    std::fs::write(&pinhole, "fx = 500.0\nfy = 500.0\ncx = 319.5\ncy = 239.5\n").unwrap();
+    for (a, b) in detect(Some(&pinhole)).iter().zip(&raw) {
+        assert!((a[0] - b[0]).hypot(a[1] - b[1]) < 0.05, "{a:?} vs {b:?}");
+    }
+    let barrel = dir.path().join("barrel.toml");
+    std::fs::write(
+        &barrel,
+        "fx = 500.0\nfy = 500.0\ncx = 319.5\ncy = 239.5\nk1 = -0.2\nwidth = 640\nheight = 480\n",
+    )
+    .unwrap();
+    let lens = hal::sim::camera::Lens {
+        width: 640,
+        height: 480,
+        fx: 500.0,
+        fy: 500.0,
+        cx: 319.5,
+        cy: 239.5,
+        distortion: [-0.2, 0.0, 0.0, 0.0, 0.0],
+    };
+    let rectified = detect(Some(&barrel));
+    for (got, seen) in rectified.iter().zip(&raw) {
+        let (x, y) = lens.undistort(seen[0], seen[1]).expect("undistorts");
+        let want = [500.0 * x + 319.5, 500.0 * y + 239.5];
+        assert!(
+            (got[0] - want[0]).hypot(got[1] - want[1]) < 0.5,
+            "rectified corner {got:?}, the lens model says {want:?}"
+        );
+        assert!(
+            (got[0] - seen[0]).hypot(got[1] - seen[1]) > 1.0,
+            "distortion moved it"
+        );
+    }
+    let bad = dir.path().join("bad.toml");
+    std::fs::write(
+        &bad,
+        "fx = 500.0\nfy = 500.0\ncx = 1.0\ncy = 1.0\nwidth = 320\nheight = 240\n",
+    )
+    .unwrap();
+    let out = truthcart()
+        .args(["markers", "detect"])
+        .arg(&png)
+        .arg("--intrinsics")
+        .arg(&bad)
+        .output()
+        .unwrap();
+    assert!(!out.status.success());
+    assert!(
+        stderr(&out).contains("are for 320x240 images"),
+        "{}",
+        stderr(&out)
+    );
+}

@@ -6,6 +6,7 @@ use std::process::ExitCode;
 
 use anyhow::{bail, Context};
 use clap::Subcommand;
+use fusion::camera::{Intrinsics, Rectifier};
 use fusion::markers::{DetectedMarker, Dictionary, MarkerDetector};
 use opencv::imgcodecs;
 use opencv::prelude::*;
@@ -25,10 +26,74 @@ pub enum MarkersCommand {
         /// The marker dictionary: 4x4_50 ... 7x7_1000.
         #[arg(long, default_value_t = Dictionary::default())]
         dictionary: Dictionary,
+        /// The camera's intrinsics: a TOML file with `fx`, `fy`, `cx`, `cy` and optionally
+        /// `k1`, `k2`, `p1`, `p2`, `k3` (OpenCV's plumb-bob model; the keys of a
+        /// `[camera.sensors.sN]` table), for the image's size. The image is rectified first
+        /// (same camera matrix, distortion removed) and the corners are in the rectified
+        /// image, the one bearings are computed in.
+        #[arg(long)]
+        intrinsics: Option<PathBuf>,
         /// Print `{"markers":[{"id":N,"corners":[[x,y],[x,y],[x,y],[x,y]]}]}` instead.
         #[arg(long)]
         json: bool,
     },
+}
+
+/// `--intrinsics FILE`: a pinhole camera with plumb-bob distortion.
+#[derive(Debug, serde::Deserialize)]
+#[serde(deny_unknown_fields)]
+struct IntrinsicsFile {
+    fx: f64,
+    fy: f64,
+    cx: f64,
+    cy: f64,
+    #[serde(default)]
+    k1: f64,
+    #[serde(default)]
+    k2: f64,
+    #[serde(default)]
+    p1: f64,
+    #[serde(default)]
+    p2: f64,
+    #[serde(default)]
+    k3: f64,
+    /// Accepted (a sensor table carries them) but the image's own size is what is used.
+    #[serde(default)]
+    width: Option<u32>,
+    #[serde(default)]
+    height: Option<u32>,
+}
+
+fn read_intrinsics(path: &Path, width: u32, height: u32) -> anyhow::Result<Intrinsics> {
+    let text = std::fs::read_to_string(path)
+        .with_context(|| format!("cannot read intrinsics {}", path.display()))?;
+    let f: IntrinsicsFile =
+        toml::from_str(&text).map_err(|e| anyhow::anyhow!("intrinsics {}: {e}", path.display()))?;
+    for (k, v) in [("fx", f.fx), ("fy", f.fy)] {
+        if !(v.is_finite() && v > 0.0) {
+            bail!(
+                "intrinsics {}: {k} = {v} is not a focal length in pixels",
+                path.display()
+            );
+        }
+    }
+    if let (Some(w), Some(h)) = (f.width, f.height) {
+        if (w, h) != (width, height) {
+            bail!(
+                "intrinsics {} are for {w}x{h} images, the image is {width}x{height}",
+                path.display()
+            );
+        }
+    }
+    Ok(Intrinsics {
+        width,
+        height,
+        fx: f.fx,
+        fy: f.fy,
+        cx: f.cx,
+        cy: f.cy,
+        distortion: [f.k1, f.k2, f.p1, f.p2, f.k3],
+    })
 }
 
 /// Runs a `truthcart markers` subcommand.
@@ -37,8 +102,9 @@ pub fn run(cmd: MarkersCommand) -> anyhow::Result<ExitCode> {
         MarkersCommand::Detect {
             image,
             dictionary,
+            intrinsics,
             json,
-        } => detect(&image, dictionary, json),
+        } => detect(&image, dictionary, intrinsics.as_deref(), json),
     }
 }
 
@@ -53,8 +119,20 @@ struct JsonMarker {
     corners: [[f64; 2]; 4],
 }
 
-fn detect(path: &Path, dictionary: Dictionary, json: bool) -> anyhow::Result<ExitCode> {
-    let image = read_gray(path)?;
+fn detect(
+    path: &Path,
+    dictionary: Dictionary,
+    intrinsics: Option<&Path>,
+    json: bool,
+) -> anyhow::Result<ExitCode> {
+    let mut image = read_gray(path)?;
+    if let Some(file) = intrinsics {
+        let lens = read_intrinsics(file, image.cols() as u32, image.rows() as u32)?;
+        let rectifier = Rectifier::new(&lens, None)?;
+        let mut rectified = Mat::default();
+        rectifier.rectify(&image, &mut rectified)?;
+        image = rectified;
+    }
     let mut detector = MarkerDetector::new(dictionary)?;
     let markers = detector
         .detect(&image)
