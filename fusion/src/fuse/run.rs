@@ -11,6 +11,7 @@ use std::collections::VecDeque;
 use std::time::{Duration, Instant};
 
 use hal::source::CameraFrameMeta;
+use hal::velodyne::packet::Packet;
 use hal::velodyne::Calibration;
 use nalgebra::Matrix3;
 
@@ -34,6 +35,23 @@ pub const BUS_BYTES_PER_S: f64 = 80e6;
 
 /// A gap in LIDAR data longer than this is recorded (a scan is 100 ms; a packet 0.29 ms).
 const LIDAR_GAP: Duration = Duration::from_millis(50);
+/// Host stamps of consecutive datagrams disagreeing with the LIDAR's own clock by more than
+/// this are a host clock step, not a delivery delay (kernel receive stamps jitter by well
+/// under a millisecond).
+const HOST_STEP: Duration = Duration::from_millis(50);
+/// The Velodyne's timestamp counts microseconds past the hour.
+const HOUR_US: i64 = 3_600_000_000;
+
+/// A datagram held back by [`FusionRun::watch_lidar_stamps`].
+struct HeldDatagram {
+    t_host_ns: u64,
+    payload: Vec<u8>,
+    /// How far its host stamp ran ahead of the LIDAR's clock, seconds.
+    step_s: f64,
+    /// The previous datagram's host stamp, and the LIDAR time between the two.
+    last_host_ns: u64,
+    sensor_dt_s: f64,
+}
 
 /// Everything a fusion run is built from.
 pub struct FuseSetup {
@@ -198,6 +216,16 @@ pub struct FusionRun {
     gaps: Vec<GapRecord>,
     taken: (usize, usize, usize, usize),
     last_datagram_host_ns: Option<u64>,
+    /// The LIDAR's own stamp of that datagram, microseconds past the hour.
+    last_datagram_sensor_us: Option<u32>,
+    /// The sum of the host clock steps seen so far, ns: subtracted from every host stamp
+    /// before it reaches the clock fits, so they stay on one timeline across a step.
+    host_step_ns: i64,
+    /// `host_step_ns` when each frame (by index) arrived.
+    frame_host_steps: Vec<i64>,
+    /// A datagram whose host stamp ran ahead of the LIDAR's clock, until the next one says
+    /// whether the host clock stepped.
+    held: Option<HeldDatagram>,
     last_sequence: Option<u32>,
     last_frame_host_ns: Option<u64>,
     camera_clock: super::camera_clock::CameraClock,
@@ -224,6 +252,10 @@ impl FusionRun {
             gaps: Vec::new(),
             taken: (0, 0, 0, 0),
             last_datagram_host_ns: None,
+            last_datagram_sensor_us: None,
+            host_step_ns: 0,
+            frame_host_steps: Vec::new(),
+            held: None,
             last_sequence: None,
             last_frame_host_ns: None,
             camera_clock: Default::default(),
@@ -233,29 +265,20 @@ impl FusionRun {
 
     /// One LIDAR datagram (UDP payload and host receive stamp).
     pub fn datagram(&mut self, t_host_ns: u64, payload: &[u8]) -> Result<(), FuseError> {
-        if let Some(last) = self.last_datagram_host_ns {
-            if t_host_ns < last {
-                self.gap(
-                    GapKind::Clock,
-                    t_host_ns,
-                    last,
-                    "host stamps of LIDAR datagrams went backwards".into(),
-                );
-            } else if t_host_ns - last > LIDAR_GAP.as_nanos() as u64 {
-                self.gap(
-                    GapKind::Lidar,
-                    last,
-                    t_host_ns,
-                    format!(
-                        "no LIDAR data for {:.3} s",
-                        (t_host_ns - last) as f64 * 1e-9
-                    ),
-                );
-            }
+        if let Some(held) = self.watch_lidar_stamps(t_host_ns, payload) {
+            self.lidar_datagram(unstep(held.t_host_ns, self.host_step_ns), &held.payload)?;
         }
-        self.last_datagram_host_ns = Some(t_host_ns);
+        if self.held.is_some() {
+            return Ok(());
+        }
+        self.lidar_datagram(unstep(t_host_ns, self.host_step_ns), payload)
+    }
+
+    /// A datagram, its host stamp on the clock fits' timeline, into the LIDAR front end, and
+    /// the scan it completes into the graph.
+    fn lidar_datagram(&mut self, t_fit_ns: u64, payload: &[u8]) -> Result<(), FuseError> {
         let t0 = Instant::now();
-        let step = self.lidar.datagram(t_host_ns, payload);
+        let step = self.lidar.datagram(t_fit_ns, payload);
         self.times.lidar += t0.elapsed();
         let Some(step) = step else {
             return Ok(());
@@ -308,10 +331,12 @@ impl FusionRun {
             self.last_sequence = Some(seq);
         }
         self.last_frame_host_ns = Some(meta.t_host_ns);
+        let t_fit_ns = unstep(meta.t_host_ns, self.host_step_ns);
         let cycle_s = meta
             .cycle_time
-            .map(|c| self.camera_clock.observe(c.to_secs_f64(), meta.t_host_ns));
-        let t_us = self.exposure_us(meta.t_host_ns, cycle_s, meta.len);
+            .map(|c| self.camera_clock.observe(c.to_secs_f64(), t_fit_ns));
+        let t_us = self.exposure_us(t_fit_ns, cycle_s, meta.len);
+        self.frame_host_steps.push(self.host_step_ns);
         self.frames.push(FrameRecord {
             frame_id,
             t_host_ns: meta.t_host_ns,
@@ -343,6 +368,11 @@ impl FusionRun {
     /// The end of the stream: the last scan, the open keyframe runs, the remaining frames
     /// tagged, then (if configured) the batch pass and every frame and pose re-tagged.
     pub fn finish(&mut self) -> Result<FinishReport, FuseError> {
+        // A datagram still held had no successor to tell a clock step from a delay: its
+        // stamp is taken as it came.
+        if let Some(held) = self.held.take() {
+            self.lidar_datagram(unstep(held.t_host_ns, self.host_step_ns), &held.payload)?;
+        }
         let t0 = Instant::now();
         let steps = self.lidar.finish();
         self.times.lidar += t0.elapsed();
@@ -368,7 +398,7 @@ impl FusionRun {
         let t0 = Instant::now();
         for i in 0..self.frames.len() {
             let f = &self.frames[i];
-            let t_us = self.exposure_us(f.t_host_ns, f.cycle_s, f.len);
+            let t_us = self.exposure_us(self.frame_fit_ns(i), f.cycle_s, f.len);
             let tag = t_us.and_then(|t| self.tag_at(t));
             let f = &mut self.frames[i];
             f.t_us = t_us.or(f.t_us);
@@ -514,7 +544,7 @@ impl FusionRun {
             let f = &self.frames[i];
             let t_us = f
                 .t_us
-                .or_else(|| self.exposure_us(f.t_host_ns, f.cycle_s, f.len));
+                .or_else(|| self.exposure_us(self.frame_fit_ns(i), f.cycle_s, f.len));
             let ready = match (t_us, last) {
                 (Some(t), Some(l)) => all || t <= l,
                 _ => false,
@@ -538,6 +568,103 @@ impl FusionRun {
         self.times.tagging += t0.elapsed();
     }
 
+    /// Frame `i`'s host stamp on the clock fits' timeline (before any host clock step).
+    fn frame_fit_ns(&self, i: usize) -> u64 {
+        let step = self.frame_host_steps.get(i).copied().unwrap_or(0);
+        unstep(self.frames[i].t_host_ns, step)
+    }
+
+    /// Compares a datagram's host stamp with the LIDAR's own stamp against the previous
+    /// datagram's. The LIDAR clock runs on through a step of the host clock (NTP, an
+    /// operator setting the clock), so a host advance the LIDAR clock does not share is a
+    /// host clock step, recorded and taken out of later stamps; an advance both share is
+    /// missing data. Without this, a step of seconds bends the host-to-LIDAR clock fit and
+    /// every frame after it is tagged with a pose metres away.
+    ///
+    /// A stamp going backwards can only be a step. One jumping ahead can also be a delivery
+    /// delay (a stalled sender or receive path, then the backlog in a burst), which must not
+    /// move the timeline: such a datagram is held (`self.held`) until the next one, which
+    /// arrives on pace after a step and at once after a delay. Returns the held datagram
+    /// once that is decided, to be fed before this one.
+    fn watch_lidar_stamps(&mut self, t_host_ns: u64, payload: &[u8]) -> Option<HeldDatagram> {
+        // A malformed datagram has no usable stamp; the LIDAR front end counts it.
+        let sensor_us = Packet::new_checked(payload).ok()?.timestamp_us();
+        let last = self.last_datagram_host_ns.zip(self.last_datagram_sensor_us);
+        self.last_datagram_host_ns = Some(t_host_ns);
+        self.last_datagram_sensor_us = Some(sensor_us);
+        let (last_host_ns, last_sensor_us) = last?;
+        // Host seconds per LIDAR second: 1 on the cart, 1/N in a replay at N times real time.
+        let rate = match self.lidar.clock().rate {
+            r if r > 0.0 => r,
+            _ => 1.0,
+        };
+        let mut sensor_dt_us =
+            (i64::from(sensor_us) - i64::from(last_sensor_us)).rem_euclid(HOUR_US);
+        if sensor_dt_us > HOUR_US / 2 {
+            sensor_dt_us -= HOUR_US;
+        }
+        let sensor_dt_s = sensor_dt_us as f64 * 1e-6;
+        let host_dt_s = (i128::from(t_host_ns) - i128::from(last_host_ns)) as f64 * 1e-9;
+        let released = self.held.take().inspect(|held| {
+            // On pace: at least half the expected spacing after the held datagram.
+            if sensor_dt_us >= 0 && host_dt_s >= 0.5 * rate * sensor_dt_s {
+                self.host_step(
+                    held.step_s,
+                    last_host_ns,
+                    held.last_host_ns,
+                    held.sensor_dt_s,
+                );
+            } else {
+                log::warn!(
+                    "LIDAR datagrams reached the host {:.3} s late (then in a burst): a \
+                     delivery delay, not a clock step",
+                    held.step_s
+                );
+            }
+        });
+        if sensor_dt_us < 0 {
+            // Reordered datagrams (or a LIDAR clock reset): nothing to compare the host with.
+            return released;
+        }
+        let step_s = host_dt_s - rate * sensor_dt_s;
+        if step_s < -HOST_STEP.as_secs_f64() {
+            self.host_step(step_s, t_host_ns, last_host_ns, sensor_dt_s);
+        } else if step_s > HOST_STEP.as_secs_f64() {
+            self.held = Some(HeldDatagram {
+                t_host_ns,
+                payload: payload.to_vec(),
+                step_s,
+                last_host_ns,
+                sensor_dt_s,
+            });
+        } else if sensor_dt_s > LIDAR_GAP.as_secs_f64() {
+            self.gap(
+                GapKind::Lidar,
+                last_host_ns,
+                t_host_ns,
+                format!("no LIDAR data for {sensor_dt_s:.3} s"),
+            );
+        }
+        released
+    }
+
+    /// Records a host clock step of `step_s` between host stamps `a_ns` and `b_ns` of two
+    /// datagrams `sensor_dt_s` apart on the LIDAR's clock, and takes it out of later stamps.
+    fn host_step(&mut self, step_s: f64, a_ns: u64, b_ns: u64, sensor_dt_s: f64) {
+        self.host_step_ns += (step_s * 1e9).round() as i64;
+        self.gap(
+            GapKind::Clock,
+            a_ns.min(b_ns),
+            a_ns.max(b_ns),
+            format!(
+                "the host clock stepped {step_s:+.3} s between two LIDAR datagrams {:.3} ms \
+                 apart on the LIDAR's clock; later host stamps are moved back onto the \
+                 timeline before the step",
+                sensor_dt_s * 1e3
+            ),
+        );
+    }
+
     fn tag_at(&self, t_us: f64) -> Option<Tag> {
         self.graph.pose_at(t_us).map(|(platform, covariance)| Tag {
             platform,
@@ -554,4 +681,9 @@ impl FusionRun {
             detail,
         });
     }
+}
+
+/// A host stamp with the host clock steps `step_ns` taken out.
+fn unstep(t_host_ns: u64, step_ns: i64) -> u64 {
+    u64::try_from(i128::from(t_host_ns) - i128::from(step_ns)).unwrap_or(0)
 }
