@@ -78,7 +78,7 @@ fn fixture() -> &'static Fixture {
         )
         .expect("simulating the run");
         let dir = RunDir::new(&run_dir);
-        let mut config = Config::load(&dir.run_toml()).expect("loading the run's run.toml");
+        let mut config = Config::load(dir.run_toml()).expect("loading the run's run.toml");
         // As the demo fuses a simulated run: its survey, PnP ranges (the area model is the
         // thesis camera's), and the noise the simulator models.
         config.markers.landmarks = Some(dir.survey_csv());
@@ -86,7 +86,7 @@ fn fixture() -> &'static Fixture {
         config.noise.landmark_prior_sigma_m = hal::sim::truth::SURVEY_SIGMA_M;
         config.noise.bearing_sigma_deg = 0.2;
         config.noise.pnp_range_sigma_m = 0.01;
-        let pcap = PcapFile::open(&dir.lidar_pcap()).expect("the simulated lidar.pcap");
+        let pcap = PcapFile::open(dir.lidar_pcap()).expect("the simulated lidar.pcap");
         let first_datagram = pcap
             .datagrams(Some(VELODYNE_DATA_PORT))
             .expect("reading lidar.pcap")
@@ -223,7 +223,7 @@ fn fuse(config: &Config, damage: Damage) -> Fused {
     let mut run = FusionRun::new(setup.fuse).expect("a fusion run");
     let mut db = RunDatabase::create(dir.path(), config, &survey).expect("creating the database");
 
-    let pcap = PcapFile::open(&f.run_dir.join("lidar.pcap")).expect("lidar.pcap");
+    let pcap = PcapFile::open(f.run_dir.join("lidar.pcap")).expect("lidar.pcap");
     let mut datagrams = pcap
         .datagrams(Some(VELODYNE_DATA_PORT))
         .expect("reading lidar.pcap")
@@ -273,7 +273,7 @@ fn fuse(config: &Config, damage: Damage) -> Fused {
             }
         }
         inputs += 1;
-        if inputs % FLUSH_EVERY == 0 {
+        if inputs.is_multiple_of(FLUSH_EVERY) {
             db.flush(&mut run).expect("a periodic flush");
         }
     }
@@ -466,7 +466,7 @@ fn survey_without(dir: &Path, drop: impl Fn(u32) -> bool) -> PathBuf {
 
 /// Markers left out of the partial survey: every other one, so the run sees both kinds.
 fn unsurveyed(id: u32) -> bool {
-    id % 2 == 0
+    id.is_multiple_of(2)
 }
 
 #[test]
