@@ -36,8 +36,8 @@ pub const BUS_BYTES_PER_S: f64 = 80e6;
 /// A gap in LIDAR data longer than this is recorded (a scan is 100 ms; a packet 0.29 ms).
 const LIDAR_GAP: Duration = Duration::from_millis(50);
 /// Host stamps of consecutive datagrams disagreeing with the LIDAR's own clock by more than
-/// this are a host clock step, not a delivery delay (kernel receive stamps jitter by well
-/// under a millisecond).
+/// this are a host clock step or a delivery delay (told apart by the next datagram), not
+/// receive jitter (kernel receive stamps jitter by well under a millisecond).
 const HOST_STEP: Duration = Duration::from_millis(50);
 /// The Velodyne's timestamp counts microseconds past the hour.
 const HOUR_US: i64 = 3_600_000_000;
@@ -224,7 +224,8 @@ pub struct FusionRun {
     /// `host_step_ns` when each frame (by index) arrived.
     frame_host_steps: Vec<i64>,
     /// A datagram whose host stamp ran ahead of the LIDAR's clock, until the next one says
-    /// whether the host clock stepped.
+    /// whether the host clock stepped. A frame arriving in that interval (a fraction of a
+    /// millisecond) is placed as if the clock had not stepped.
     held: Option<HeldDatagram>,
     last_sequence: Option<u32>,
     last_frame_host_ns: Option<u64>,
