@@ -3,32 +3,22 @@
 //! Each test has its own service prefix (so tests run in parallel), port and directories.
 //! Nothing here asserts timing: every wait is a poll with a generous deadline.
 
-use std::io::{BufRead, BufReader, Read, Write};
-use std::net::UdpSocket;
-use std::os::unix::net::UnixStream;
+use std::io::Read;
 use std::path::{Path, PathBuf};
-use std::process::{Child, Command, ExitStatus, Stdio};
+use std::process::{Child, Command, Stdio};
 use std::sync::RwLock;
 use std::time::{Duration, Instant};
 
 use hal::pcap::PcapFile;
 use serde_json::Value;
 use tempfile::TempDir;
+use truthcart_tests::daemon::{free_port, send_all, synth_packets, Daemon, DEADLINE};
 use truthcart_tests::{run_ok, truthcart_bin};
-
-/// Generous: a loaded 2-core machine builds and runs other tests alongside.
-const DEADLINE: Duration = Duration::from_secs(30);
 
 /// Every iceoryx2 node that starts or ends cleans up all dead nodes on the machine (its
 /// default): a test that counts what the daemon cleaned after a kill -9 runs that step
 /// alone (write), the others hold this for their whole run (read).
 static ISOLATION: RwLock<()> = RwLock::new(());
-
-/// A UDP port nobody uses right now (bound and released: the daemon binds it next).
-fn free_port() -> u16 {
-    let s = UdpSocket::bind("127.0.0.1:0").expect("bind an ephemeral port");
-    s.local_addr().expect("local address").port()
-}
 
 /// A service prefix no other test (or test run) uses.
 fn unique_prefix(test: &str) -> String {
@@ -103,7 +93,7 @@ impl Cart {
             child,
             socket: self.runtime_dir().join("control.sock"),
             runtime_dir: self.runtime_dir(),
-            log: log_path,
+            log: Some(log_path),
         };
         let deadline = Instant::now() + DEADLINE;
         loop {
@@ -142,72 +132,6 @@ impl Cart {
             .collect();
         assert_eq!(runs.len(), 1, "{runs:?}");
         runs[0].clone()
-    }
-}
-
-struct Daemon {
-    child: Child,
-    socket: PathBuf,
-    runtime_dir: PathBuf,
-    log: PathBuf,
-}
-
-impl Daemon {
-    /// One request straight over the socket; `None` if nobody answers.
-    fn raw(&self, line: &str) -> Option<Value> {
-        let stream = UnixStream::connect(&self.socket).ok()?;
-        stream.set_read_timeout(Some(DEADLINE)).ok()?;
-        (&stream).write_all(format!("{line}\n").as_bytes()).ok()?;
-        let mut reply = String::new();
-        BufReader::new(&stream).read_line(&mut reply).ok()?;
-        serde_json::from_str(&reply).ok()
-    }
-
-    /// `truthcart CMD --json --runtime-dir DIR`: (exit success, reply).
-    fn ctl(&self, cmd: &str) -> (bool, Value) {
-        let out = run_ok_or_not(
-            Command::new(truthcart_bin())
-                .arg(cmd)
-                .arg("--json")
-                .arg("--runtime-dir")
-                .arg(&self.runtime_dir),
-        );
-        let text = String::from_utf8_lossy(&out.stdout);
-        let reply = serde_json::from_str(text.trim())
-            .unwrap_or_else(|e| panic!("truthcart {cmd}: not JSON ({e}): {text}"));
-        (out.status.success(), reply)
-    }
-
-    /// Polls status until `done` holds; returns that status.
-    fn wait_for(&self, what: &str, done: impl Fn(&Value) -> bool) -> Value {
-        let deadline = Instant::now() + DEADLINE;
-        loop {
-            if let Some(reply) = self.raw(r#"{"cmd":"status"}"#) {
-                if done(&reply["status"]) {
-                    return reply["status"].clone();
-                }
-                assert!(
-                    Instant::now() < deadline,
-                    "timed out waiting for {what}: {}",
-                    reply["status"]
-                );
-            }
-            std::thread::sleep(Duration::from_millis(100));
-        }
-    }
-
-    fn kill_9(&mut self) -> ExitStatus {
-        let _ = self.child.kill();
-        self.child.wait().expect("wait for the killed daemon")
-    }
-}
-
-impl Drop for Daemon {
-    fn drop(&mut self) {
-        if matches!(self.child.try_wait(), Ok(None)) {
-            let _ = self.child.kill();
-            let _ = self.child.wait();
-        }
     }
 }
 
@@ -266,42 +190,6 @@ impl Drop for Listener {
     }
 }
 
-fn run_ok_or_not(cmd: &mut Command) -> std::process::Output {
-    cmd.output().expect("run truthcart")
-}
-
-/// Valid HDL-64E S2 data packets from `truthcart lidar synth`.
-fn synth_packets(dir: &Path, revolutions: u32) -> Vec<Vec<u8>> {
-    let path = dir.join("synth.pcap");
-    run_ok(
-        Command::new(truthcart_bin())
-            .args([
-                "lidar",
-                "synth",
-                "--revolutions",
-                &revolutions.to_string(),
-                "--out",
-            ])
-            .arg(&path),
-    );
-    let pcap = PcapFile::open(&path).expect("synth pcap");
-    pcap.datagrams(None)
-        .expect("reader")
-        .map(|d| d.payload.to_vec())
-        .collect()
-}
-
-/// Sends `datagrams` to the daemon, a short pause every 64 so loopback never overflows.
-fn send_all(port: u16, datagrams: &[Vec<u8>]) {
-    let socket = UdpSocket::bind("127.0.0.1:0").expect("sender");
-    for (i, d) in datagrams.iter().enumerate() {
-        socket.send_to(d, ("127.0.0.1", port)).expect("send");
-        if i % 64 == 63 {
-            std::thread::sleep(Duration::from_millis(2));
-        }
-    }
-}
-
 /// The datagrams `--lidar-out` wrote: (u32 LE length, bytes) each.
 fn read_lidar_out(path: &Path) -> Vec<Vec<u8>> {
     let bytes = std::fs::read(path).expect("--lidar-out file");
@@ -331,7 +219,7 @@ fn every_datagram_and_frame_reaches_a_subscriber_in_order_byte_for_byte() {
     });
     let frames_before = u(&status["ipc"]["camera_frames_published"]);
 
-    let mut plan = synth_packets(cart.dir.path(), 1);
+    let mut plan = synth_packets(cart.dir.path(), 1).1;
     // Malformed datagrams are published too, flagged, in their place.
     plan.insert(10, vec![0xab; 100]);
     plan.insert(200, vec![0xcd; 1300]);
@@ -377,7 +265,7 @@ fn a_slow_subscriber_loses_samples_counted_exactly_while_the_recording_keeps_all
     daemon.wait_for("the subscriber", |s| s["ipc"]["lidar_subscribers"] == 1);
     assert!(daemon.ctl("start").0);
 
-    let plan = synth_packets(cart.dir.path(), 1);
+    let plan = synth_packets(cart.dir.path(), 1).1;
     let n = plan.len() as u64;
     send_all(cart.port, &plan);
     daemon.wait_for("every packet published", |s| {
@@ -417,7 +305,7 @@ fn a_slow_subscriber_loses_samples_counted_exactly_while_the_recording_keeps_all
 #[test]
 fn after_kill_9_the_stale_resources_are_cleaned_and_a_new_subscriber_works() {
     let cart = Cart::new("kill", "lidar_buffer_packets = 1024\n");
-    let plan = synth_packets(cart.dir.path(), 1);
+    let plan = synth_packets(cart.dir.path(), 1).1;
     {
         let _shared = ISOLATION.read().unwrap_or_else(|p| p.into_inner());
         let mut daemon = cart.spawn();
@@ -449,7 +337,11 @@ fn after_kill_9_the_stale_resources_are_cleaned_and_a_new_subscriber_works() {
         "the daemon's and the subscriber's: {status}"
     );
     assert_eq!(stale["failed"], 0, "{status}");
-    let log = std::fs::read_to_string(&daemon.log).unwrap_or_default();
+    let log = daemon
+        .log
+        .as_ref()
+        .and_then(|p| std::fs::read_to_string(p).ok())
+        .unwrap_or_default();
     assert!(
         log.contains("removed the stale resources of dead node"),
         "{log}"
@@ -486,7 +378,7 @@ fn a_second_daemon_on_the_same_prefix_records_without_publishing() {
 
     // It records all the same.
     assert!(daemon.ctl("start").0);
-    let plan = synth_packets(second.dir.path(), 1);
+    let plan = synth_packets(second.dir.path(), 1).1;
     let n = plan.len() as u64;
     send_all(second.port, &plan);
     daemon.wait_for("every packet", |s| s["lidar"]["packets"] == n);

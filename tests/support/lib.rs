@@ -1,6 +1,8 @@
 //! Shared helpers for the end-to-end tests: where the real `truthcart` binary, the peers'
 //! Python and the shared sensor data are, and running a command with a readable failure.
 
+pub mod daemon;
+
 use std::path::{Path, PathBuf};
 use std::process::{Command, Output};
 
