@@ -97,6 +97,24 @@ impl Drop for Proc {
     }
 }
 
+/// The free space the demo's daemon keeps (its default, 10 GiB, is for a cart's disk).
+const MIN_FREE_BYTES: u64 = 1 << 30;
+
+/// Bytes of a file, or of the files in a directory.
+fn dir_bytes(path: &Path) -> u64 {
+    match std::fs::metadata(path) {
+        Ok(m) if m.is_file() => m.len(),
+        Ok(_) => std::fs::read_dir(path)
+            .map(|d| {
+                d.filter_map(|e| e.ok().and_then(|e| e.metadata().ok()))
+                    .map(|m| m.len())
+                    .sum()
+            })
+            .unwrap_or(0),
+        Err(_) => 0,
+    }
+}
+
 fn free_udp_port() -> anyhow::Result<u16> {
     let s = UdpSocket::bind("127.0.0.1:0")?;
     Ok(s.local_addr()?.port())
@@ -182,6 +200,22 @@ pub fn run(mut args: DemoArgs) -> anyhow::Result<ExitCode> {
         );
     }
     let total_packets = count_packets(&sim.join("lidar.pcap"))?;
+    // The recording is the simulated run again (pcap and frame store); the daemon stops a run
+    // that would leave less than its margin free, so check before starting.
+    let run_bytes = dir_bytes(&sim.join("lidar.pcap")) + dir_bytes(&sim.join("camera"));
+    let need = run_bytes + MIN_FREE_BYTES;
+    if let Some((free, _)) = acquire::daemon::disk_space(&out) {
+        if free < need {
+            bail!(
+                "{}: {:.1} GB free, the demo's recording needs {:.1} GB (plus {:.1} GB margin): \
+                 free some space or pass --out on a bigger disk",
+                out.display(),
+                free as f64 / 1e9,
+                run_bytes as f64 / 1e9,
+                MIN_FREE_BYTES as f64 / 1e9
+            );
+        }
+    }
     let total_frames = hal::record::frame_store::FrameStore::open(&sim.join("camera"))
         .map(|s| s.len())
         .unwrap_or(0);
@@ -313,6 +347,16 @@ pub fn run(mut args: DemoArgs) -> anyhow::Result<ExitCode> {
     bar.finish();
     let stream_s = t_stream.elapsed().as_secs_f64();
     let final_status = status(&socket).unwrap_or(Value::Null);
+    if final_status["recording"]["state"] != "recording" {
+        bail!(
+            "the daemon stopped recording before the stream ended ({}): {}; see {}",
+            final_status["recording"]["state"],
+            final_status["recording"]["error"]
+                .as_str()
+                .unwrap_or("no reason given"),
+            out.join("acquire.log").display()
+        );
+    }
     let stop = client::request(&socket, Request::Stop, Duration::from_secs(60))?;
 
     // 5. Fusion's end-of-run pass, then the daemon's exit.
@@ -429,6 +473,11 @@ fn write_cart_config(
     set(&mut noise, "pnp_range_sigma_m", 0.01.into());
     let mut recording = table(&mut doc, "recording")?;
     set(&mut recording, "directory", p(runs));
+    set(
+        &mut recording,
+        "min_free_bytes",
+        (MIN_FREE_BYTES as i64).into(),
+    );
     // Room for a second of frames per subscriber at the replay speed: fusion takes them out of
     // shared memory promptly, but a loaded machine can stall it. (The reservation is for the
     // mode's largest frame; only the bytes actually written are ever touched.)
