@@ -92,6 +92,7 @@ fn sample() -> Sample {
                 platform_at(frame_id, 0.0),
                 (frame_id != 3).then(|| covariance(1e-4)),
                 &s.platform_from_sensor,
+                0.0,
             ));
         }
     }
@@ -367,6 +368,7 @@ fn final_estimate(s: &Sample, offset: f64) -> FinalEstimate {
                     platform_at(f.frame_id, offset),
                     Some(covariance(1e-6)),
                     &sensor(f.sensor).platform_from_sensor,
+                    0.0,
                 )
             })
             .collect(),

@@ -155,6 +155,7 @@ fn build_run(run_dir: &Path, with_final: bool) {
                     noisy(k, noise_m),
                     cov,
                     &s.platform_from_sensor,
+                    0.0,
                 ));
             }
         }
@@ -530,6 +531,7 @@ fn colmap_images_are_cut_out_of_the_frame_store_under_the_model_names() {
                 truth(frame_id),
                 None,
                 &row.platform_from_sensor,
+                0.0,
             ));
         }
     }

@@ -121,10 +121,11 @@ pub fn platform_from_sensor(config: &SensorConfig) -> Isometry3<f64> {
     Isometry3::from_parts(Translation3::new(t[0], t[1], t[2]), rotation)
 }
 
-/// `T_E_P` of a planar platform pose: yaw `theta` about E's z, at height 0.
-pub fn environment_from_platform(platform: &Pose2) -> Isometry3<f64> {
+/// `T_E_P` of a planar platform pose: yaw `theta` about E's z, the platform origin (the LIDAR
+/// centre) `height_m` above E's floor.
+pub fn environment_from_platform(platform: &Pose2, height_m: f64) -> Isometry3<f64> {
     Isometry3::from_parts(
-        Translation3::new(platform.x, platform.y, 0.0),
+        Translation3::new(platform.x, platform.y, height_m),
         UnitQuaternion::from_axis_angle(&Vector3::z_axis(), platform.theta),
     )
 }
@@ -163,18 +164,20 @@ pub struct FramePoseRow {
 
 impl FramePoseRow {
     /// Geo-tags a sensor image: `T_E_S = T_E_P(platform) * T_P_S` (DESIGN.md: C = R_E_P R_P_S,
-    /// V = V_P + R_E_P t_P_S).
+    /// V = V_P + R_E_P t_P_S), the platform `platform_height_m` above the floor.
     pub fn compose(
         frame_id: u64,
         sensor: u8,
         platform: Pose2,
         covariance: Option<Matrix3<f64>>,
         platform_from_sensor: &Isometry3<f64>,
+        platform_height_m: f64,
     ) -> FramePoseRow {
         FramePoseRow {
             frame_id,
             sensor,
-            environment_from_sensor: environment_from_platform(&platform) * platform_from_sensor,
+            environment_from_sensor: environment_from_platform(&platform, platform_height_m)
+                * platform_from_sensor,
             platform,
             covariance,
         }

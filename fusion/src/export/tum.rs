@@ -20,9 +20,8 @@ pub fn write_trajectory(
     platform_height_m: f64,
 ) -> std::io::Result<()> {
     for p in poses {
-        let iso = environment_from_platform(&p.pose);
-        let mut t = iso.translation.vector;
-        t.z += platform_height_m;
+        let iso = environment_from_platform(&p.pose, platform_height_m);
+        let t = iso.translation.vector;
         let q = iso.rotation.quaternion();
         writeln!(
             w,

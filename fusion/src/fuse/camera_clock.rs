@@ -27,7 +27,14 @@ pub struct CameraClock {
     sxy: f64,
     /// (cycle, host) pairs relative to the origin, for the lower envelope.
     pairs: Vec<(f64, f64)>,
+    /// The fitted (offset, rate), relative to the origin: refitted on a schedule (see
+    /// [`CameraClock::observe`]), so asking for a frame's arrival is O(1), not a pass over
+    /// every frame so far (which an hour-long run would make quadratic).
+    model: Option<(f64, f64)>,
 }
+
+/// Every this many frames the model is refitted (and at every frame before that many).
+const REFIT_EVERY: usize = 64;
 
 impl CameraClock {
     /// Adds a frame's cycle time (seconds within the 128 s cycle) and host stamp; returns the
@@ -49,7 +56,16 @@ impl CameraClock {
         self.sxx += dx * dx;
         self.sxy += dx * dy;
         self.pairs.push((dx, dy));
+        if self.pairs.len() <= REFIT_EVERY || self.pairs.len().is_multiple_of(REFIT_EVERY) {
+            self.refit();
+        }
         x
+    }
+
+    /// Fits the model to every frame so far (the end of a run calls it once more, so the
+    /// final tags use all frames).
+    pub fn refit(&mut self) {
+        self.model = self.origin.map(|_| self.fit());
     }
 
     /// Host seconds per cycle-time second (1 on the cart, 1/speed in a replay).
@@ -61,12 +77,19 @@ impl CameraClock {
         (self.sxy - self.sx * self.sy / self.n) / vx
     }
 
-    /// The undelayed host arrival time (ns) of a frame with unwrapped cycle time `x`.
+    /// The undelayed host arrival time (ns) of a frame with unwrapped cycle time `x`, by the
+    /// model as last fitted.
     pub fn arrival_ns(&self, x: f64) -> Option<u64> {
         let (x0, y0) = self.origin?;
-        // Pass 1: the line through everything, moved down to the lower envelope. Pass 2: the
-        // line through the frames within INLIER_S of that envelope only (late frames would
-        // tilt it), moved down to their envelope.
+        let (a, b) = self.model?;
+        let host_s = y0 + a + b * (x - x0);
+        (host_s.is_finite() && host_s > 0.0).then(|| (host_s * 1e9).round() as u64)
+    }
+
+    /// (offset, rate). Pass 1: the line through everything, moved down to the lower
+    /// envelope. Pass 2: the line through the frames within INLIER_S of that envelope only
+    /// (late frames would tilt it), moved down to their envelope.
+    fn fit(&self) -> (f64, f64) {
         let b0 = self.rate();
         let a0 = self.envelope(b0, |_| true);
         let inlier = |(dx, dy): &(f64, f64)| dy - b0 * dx - a0 < INLIER_S;
@@ -84,9 +107,7 @@ impl CameraClock {
         } else {
             b0
         };
-        let a = self.envelope(b, inlier);
-        let host_s = y0 + a + b * (x - x0);
-        (host_s.is_finite() && host_s > 0.0).then(|| (host_s * 1e9).round() as u64)
+        (self.envelope(b, inlier), b)
     }
 
     fn envelope(&self, b: f64, keep: impl Fn(&(f64, f64)) -> bool) -> f64 {
@@ -116,6 +137,7 @@ mod tests {
             let late = if k % 50 == 7 { 0.08 } else { 0.0 };
             xs.push((c.observe(cycle, ((t + late) * 1e9) as u64), t));
         }
+        c.refit();
         for (x, t) in xs.iter().step_by(37) {
             let got = c.arrival_ns(*x).expect("model") as f64 * 1e-9;
             // 0.1 ms: far below a frame period, far above the stamps' rounding.

@@ -395,7 +395,8 @@ impl FusionRun {
                 batch_ran: true,
             };
         }
-        // The final tags, with the final clock fit for every exposure time.
+        // The final tags, with the final clock fits for every exposure time.
+        self.camera_clock.refit();
         let t0 = Instant::now();
         for i in 0..self.frames.len() {
             let f = &self.frames[i];

@@ -15,16 +15,16 @@ use std::time::{Duration, Instant};
 
 use config::Config;
 use hal::ladybug::SENSORS;
-use nalgebra::{Isometry3, Matrix2, Translation3};
+use nalgebra::{Isometry3, Matrix2};
 
 use crate::camera::Intrinsics;
+use crate::database::rows::platform_from_sensor;
 use crate::database::{
     Database, DatabaseError, FinalEstimate, FramePoseRow, FrameRow, GapKind as DbGapKind, GapRow,
     IntrinsicsRow, KeyframeRow, LandmarkEstimateRow, LandmarkRow, PlatformPoseRow, RunInfo,
     SensorRow, FILE_NAME,
 };
 
-use super::geotag::Rig;
 use super::run::{FrameRecord, FusionRun, GapKind, Tag};
 use super::survey::SurveyedMarker;
 
@@ -32,6 +32,7 @@ use super::survey::SurveyedMarker;
 pub struct RunDatabase {
     db: Database,
     config: Config,
+    rig: DbRig,
     landmarks: BTreeSet<u32>,
     /// Time spent writing.
     pub time: Duration,
@@ -92,6 +93,7 @@ impl RunDatabase {
         db.upsert_landmarks(&rows)?;
         Ok(RunDatabase {
             db,
+            rig: DbRig::new(config),
             config: config.clone(),
             landmarks: survey.iter().map(|m| m.id).collect(),
             time: t0.elapsed(),
@@ -106,7 +108,7 @@ impl RunDatabase {
     /// Writes what the run has added since the last flush (online estimates).
     pub fn flush(&mut self, run: &mut FusionRun) -> Result<(), DatabaseError> {
         let t0 = Instant::now();
-        let rig = run.rig().clone();
+        let rig = &self.rig;
         let clock = run.lidar().clock();
         let range_method = self.config.markers.range_method;
         let height = self.config.markers.height_m;
@@ -117,7 +119,7 @@ impl RunDatabase {
             for sensor in 0..SENSORS {
                 frames.push(frame_row(f, sensor));
                 if let Some(tag) = &f.online {
-                    poses.push(pose_row(f.frame_id, sensor, tag, &rig));
+                    poses.push(rig.pose_row(f.frame_id, sensor, tag));
                 }
             }
         }
@@ -207,12 +209,12 @@ impl RunDatabase {
     pub fn write_final(&mut self, run: &mut FusionRun) -> Result<(), DatabaseError> {
         self.flush(run)?;
         let t0 = Instant::now();
-        let rig = run.rig().clone();
+        let rig = &self.rig;
         let mut frame_poses = Vec::with_capacity(run.frames().len() * SENSORS);
         for f in run.frames() {
             if let Some(tag) = &f.final_tag {
                 for sensor in 0..SENSORS {
-                    frame_poses.push(pose_row(f.frame_id, sensor, tag, &rig));
+                    frame_poses.push(rig.pose_row(f.frame_id, sensor, tag));
                 }
             }
         }
@@ -274,24 +276,31 @@ fn frame_row(f: &FrameRecord, sensor: usize) -> FrameRow {
     }
 }
 
-/// A sensor image's tag: the sensor pose by the rig's own composition (the simulator's), at
+/// The camera head as the database composes it: each sensor's `T_P_S` from the config and
 /// the platform's height.
-fn pose_row(frame_id: u64, sensor: usize, tag: &Tag, rig: &Rig) -> FramePoseRow {
-    let environment_from_sensor = rig
-        .sensor_pose(sensor, &tag.platform)
-        .map(|p| {
-            Isometry3::from_parts(
-                Translation3::new(p.centre[0], p.centre[1], p.centre[2]),
-                p.rotation,
-            )
-        })
-        .unwrap_or_else(Isometry3::identity);
-    FramePoseRow {
-        frame_id,
-        sensor: sensor as u8,
-        environment_from_sensor,
-        platform: tag.platform,
-        covariance: Some(tag.covariance),
+struct DbRig {
+    platform_from_sensor: [Isometry3<f64>; SENSORS],
+    platform_height_m: f64,
+}
+
+impl DbRig {
+    fn new(config: &Config) -> DbRig {
+        DbRig {
+            platform_from_sensor: config::camera::SensorId::ALL
+                .map(|id| platform_from_sensor(config.camera.sensors.get(id))),
+            platform_height_m: config.fusion.platform_height_m,
+        }
+    }
+
+    fn pose_row(&self, frame_id: u64, sensor: usize, tag: &Tag) -> FramePoseRow {
+        FramePoseRow::compose(
+            frame_id,
+            sensor as u8,
+            tag.platform,
+            Some(tag.covariance),
+            &self.platform_from_sensor[sensor],
+            self.platform_height_m,
+        )
     }
 }
 
