@@ -409,6 +409,80 @@ fn the_control_socket_is_0660_and_refuses_what_it_should() {
     assert!(String::from_utf8_lossy(&out.stderr).contains("no daemon"));
 }
 
+/// `truthcart status` as another user: uid `uid`, primary gid `gid`, supplementary `groups`
+/// (set in the child before exec; this test process is root).
+fn status_as(daemon: &Daemon, uid: u32, gid: u32, groups: &[u32]) -> std::process::Output {
+    use std::os::unix::process::CommandExt;
+    let groups: Vec<nix::unistd::Gid> = groups
+        .iter()
+        .map(|&g| nix::unistd::Gid::from_raw(g))
+        .collect();
+    let mut cmd = Command::new(truthcart_bin());
+    cmd.arg("status")
+        .arg("--json")
+        .arg("--runtime-dir")
+        .arg(&daemon.runtime_dir);
+    // SAFETY: between fork and exec only async-signal-safe calls (setgroups, setgid, setuid);
+    // the group list is built before the fork.
+    unsafe {
+        cmd.pre_exec(move || {
+            nix::unistd::setgroups(&groups)?;
+            nix::unistd::setgid(nix::unistd::Gid::from_raw(gid))?;
+            nix::unistd::setuid(nix::unistd::Uid::from_raw(uid))?;
+            Ok(())
+        });
+    }
+    run(&mut cmd)
+}
+
+#[test]
+fn operators_in_the_daemons_group_may_control_it_and_strangers_may_not() {
+    if !nix::unistd::geteuid().is_root() {
+        // Acting as other users needs root (CI runs as root); the access rule itself is
+        // unit-tested in acquire::control::peer.
+        eprintln!("not root: cannot act as other users; skipping the process-level check");
+        return;
+    }
+    let cart = Cart::new("");
+    let daemon = cart.spawn();
+    // Other users must be able to reach the socket's directory.
+    for dir in [cart.dir.path(), &cart.runtime_dir()] {
+        std::fs::set_permissions(dir, std::fs::Permissions::from_mode(0o755)).expect("chmod");
+    }
+    let daemon_gid = nix::unistd::getegid().as_raw();
+    let (stranger, its_group) = (54_321, 54_321);
+
+    // A member of the daemon's group (a supplementary group, as `usermod -aG` makes it).
+    let out = status_as(&daemon, stranger, its_group, &[its_group, daemon_gid]);
+    assert!(
+        out.status.success(),
+        "group member refused: {}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+    let reply: Value = serde_json::from_slice(&out.stdout).expect("status JSON");
+    assert_eq!(reply["ok"], true);
+
+    // A stranger: the socket's mode (0660) stops it at connect.
+    let out = status_as(&daemon, stranger, its_group, &[its_group]);
+    assert!(!out.status.success());
+    let stderr = String::from_utf8_lossy(&out.stderr);
+    assert!(stderr.contains("ermission denied"), "{stderr}");
+
+    // With the mode loosened by hand, the daemon's own credentials check still refuses it.
+    std::fs::set_permissions(cart.socket(), std::fs::Permissions::from_mode(0o666))
+        .expect("chmod socket");
+    let out = status_as(&daemon, stranger, its_group, &[its_group]);
+    assert!(!out.status.success());
+    let text = format!(
+        "{}{}",
+        String::from_utf8_lossy(&out.stdout),
+        String::from_utf8_lossy(&out.stderr)
+    );
+    assert!(text.contains("may not control this daemon"), "{text}");
+    // And the daemon is unharmed.
+    assert_eq!(daemon.status()["lidar"]["state"], "ok");
+}
+
 #[test]
 fn recording_refuses_to_start_below_min_free_bytes() {
     let cart = Cart::new("");

@@ -5,10 +5,11 @@
 //!
 //! A Unix stream socket, `RUNTIME_DIR/control.sock` (`truthcart acquire --runtime-dir DIR`;
 //! default `$RUNTIME_DIRECTORY`, which systemd sets from `RuntimeDirectory=truthcart`, else
-//! the directory of `ipc.control_socket`, `/run/truthcart`). The socket is mode 0660. Each
-//! connection's peer credentials (`SO_PEERCRED`) are checked: the daemon's own uid and root
-//! are served; anyone else gets one error reply and is disconnected (and the attempt is
-//! logged).
+//! the directory of `ipc.control_socket`, `/run/truthcart`). The socket is mode 0660, owned
+//! by the daemon's user and group. Each connection's peer credentials (`SO_PEERCRED`, plus
+//! the supplementary groups of that pid) are checked ([`peer`]): the daemon's own uid, root
+//! and members of the daemon's group (the operators: `usermod -aG truthcart NAME`) are
+//! served; anyone else gets one error reply and is disconnected (and the attempt is logged).
 //!
 //! # Protocol
 //!
@@ -86,6 +87,7 @@
 //! ```
 
 pub mod client;
+pub mod peer;
 pub mod server;
 
 use std::collections::BTreeMap;

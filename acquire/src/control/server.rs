@@ -16,9 +16,9 @@ use std::thread::JoinHandle;
 use std::time::Duration;
 
 use crossbeam_channel::Sender;
-use nix::sys::socket::{getsockopt, sockopt};
 use serde_json::{json, Value};
 
+use super::peer::{Access, Peer};
 use super::Request;
 
 /// Mode of the socket file: the daemon's user and its group (the operators).
@@ -59,20 +59,6 @@ pub enum ControlError {
         #[source]
         source: io::Error,
     },
-}
-
-/// True if a peer with uid `peer_uid` may control a daemon running as `daemon_uid`: the same
-/// user, or root.
-pub fn peer_allowed(peer_uid: u32, daemon_uid: u32) -> bool {
-    peer_uid == daemon_uid || peer_uid == 0
-}
-
-/// The uid of the process at the other end of `stream` (`SO_PEERCRED`: the credentials at
-/// connect time, given by the kernel, not by the client).
-pub fn peer_uid(stream: &UnixStream) -> io::Result<u32> {
-    getsockopt(stream, sockopt::PeerCredentials)
-        .map(|c| c.uid())
-        .map_err(io::Error::from)
 }
 
 /// The listening control socket and its accept thread. Dropping it stops the thread and
@@ -122,10 +108,10 @@ impl ControlServer {
             .map_err(io_err("setting the listener non-blocking"))?;
         let shutdown = Arc::new(AtomicBool::new(false));
         let stop = shutdown.clone();
-        let daemon_uid = nix::unistd::geteuid().as_raw();
+        let access = Access::of_this_process();
         let handle = std::thread::Builder::new()
             .name("control".to_owned())
-            .spawn(move || accept_loop(listener, requests, stop, daemon_uid))
+            .spawn(move || accept_loop(listener, requests, stop, access))
             .map_err(io_err("starting the control thread"))?;
         Ok(ControlServer {
             path: path.to_owned(),
@@ -154,7 +140,7 @@ fn accept_loop(
     listener: UnixListener,
     requests: Sender<Envelope>,
     shutdown: Arc<AtomicBool>,
-    daemon_uid: u32,
+    access: Access,
 ) {
     while !shutdown.load(Ordering::Acquire) {
         match listener.accept() {
@@ -162,7 +148,7 @@ fn accept_loop(
                 let requests = requests.clone();
                 let spawned = std::thread::Builder::new()
                     .name("control-conn".to_owned())
-                    .spawn(move || serve(stream, requests, daemon_uid));
+                    .spawn(move || serve(stream, requests, access));
                 if let Err(e) = spawned {
                     log::error!("control: cannot start a connection thread: {e}");
                 }
@@ -189,21 +175,16 @@ pub fn error_reply(message: impl std::fmt::Display) -> Value {
     json!({"ok": false, "error": message.to_string()})
 }
 
-fn serve(mut stream: UnixStream, requests: Sender<Envelope>, daemon_uid: u32) {
+fn serve(mut stream: UnixStream, requests: Sender<Envelope>, access: Access) {
     // Accepted sockets inherit nothing from the non-blocking listener on Linux, but say so.
     let _ = stream.set_nonblocking(false);
     let _ = stream.set_read_timeout(Some(IDLE_TIMEOUT));
-    match peer_uid(&stream) {
-        Ok(uid) if peer_allowed(uid, daemon_uid) => {}
-        Ok(uid) => {
-            log::warn!("control: refused a client with uid {uid} (daemon uid {daemon_uid})");
-            let _ = write_reply(
-                &mut stream,
-                &error_reply(format!(
-                    "permission denied: uid {uid} may not control this daemon (only uid \
-                     {daemon_uid} and root may)"
-                )),
-            );
+    match Peer::of(&stream) {
+        Ok(peer) if access.allows(&peer) => {}
+        Ok(peer) => {
+            let refusal = access.refusal(&peer);
+            log::warn!("control: refused pid {}: {refusal}", peer.pid);
+            let _ = write_reply(&mut stream, &error_reply(refusal));
             return;
         }
         Err(e) => {
@@ -259,24 +240,6 @@ fn serve(mut stream: UnixStream, requests: Sender<Envelope>, daemon_uid: u32) {
 #[cfg(test)]
 mod tests {
     use super::*;
-
-    #[test]
-    fn only_the_same_user_and_root_are_allowed() {
-        assert!(peer_allowed(1000, 1000));
-        assert!(peer_allowed(0, 1000));
-        assert!(peer_allowed(0, 0));
-        assert!(!peer_allowed(1001, 1000));
-        assert!(!peer_allowed(1000, 0));
-    }
-
-    #[test]
-    fn peer_credentials_are_the_connecting_process() {
-        let (a, _b) = UnixStream::pair().expect("pair");
-        assert_eq!(
-            peer_uid(&a).expect("SO_PEERCRED"),
-            nix::unistd::geteuid().as_raw()
-        );
-    }
 
     #[test]
     fn requests_round_trip_and_a_bad_one_gets_an_error() {
