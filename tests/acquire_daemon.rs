@@ -214,6 +214,24 @@ fn a_sim_stream_is_recorded_in_order() {
     assert_eq!(got.len(), sent.len());
     assert!(got == sent, "recorded packets differ from those streamed");
     assert_eq!(daemon.status()["lidar"]["malformed_total"], 0);
+
+    // run.toml says what the run was recorded with, the unit's own report included (read
+    // back from the recording's status bytes at stop).
+    let path = cart.only_run().join("run.toml");
+    let snapshot = config::Config::load(&path).expect("run.toml loads as a config");
+    let record = snapshot.run.expect("[run] in run.toml");
+    assert_eq!(record.truthcart_version, env!("CARGO_PKG_VERSION"));
+    assert!(!record.host.is_empty());
+    assert!(record.started_utc.ends_with('Z'), "{}", record.started_utc);
+    assert_eq!(record.lidar.calibration_source, "bundled");
+    assert_eq!(
+        record.lidar.firmware_version,
+        Some(0x38),
+        "{:?}",
+        record.lidar
+    );
+    assert_eq!(record.lidar.temperature_c, Some(40));
+    assert_eq!(record.camera.backend, "none", "the camera was dead");
 }
 
 #[test]
@@ -230,6 +248,16 @@ fn the_simulated_camera_records_consecutive_sequence_ids() {
     let (ok, reply) = daemon.ctl("stop");
     assert!(ok, "{reply}");
     let run_dir = cart.only_run();
+    let record = config::Config::load(run_dir.join("run.toml"))
+        .expect("run.toml")
+        .run
+        .expect("[run]");
+    assert_eq!(record.camera.backend, "simulator");
+    assert!(
+        record.camera.identity.contains("64x48"),
+        "{:?}",
+        record.camera
+    );
     let store = FrameStore::open(&run_dir.join("camera")).expect("frame store");
     assert_eq!(Some(store.len() as u64), reply["camera_frames"].as_u64());
     assert!(store.len() >= 12);

@@ -29,7 +29,7 @@ use std::sync::atomic::{AtomicBool, Ordering};
 use std::sync::Arc;
 use std::time::{Duration, Instant};
 
-use config::Config;
+use config::{CameraRecord, Config};
 use crossbeam_channel::RecvTimeoutError;
 use hal::pcap::{PcapWriter, PcapWriterOptions};
 use hal::record::frame_store::FrameStoreWriter;
@@ -47,6 +47,7 @@ use crate::lidar::{LidarReceiver, ReceiverOptions};
 use crate::notify;
 use crate::recorder::events::EventLog;
 use crate::recorder::lidar::LidarWriter;
+use crate::recorder::provenance::{utc_iso, RunSnapshot};
 use crate::recorder::{self, ActiveRun, RunRecovery, EVENTS_FILE};
 
 /// How long `stop` waits for each writer thread to close its file.
@@ -186,6 +187,7 @@ pub fn run(options: DaemonOptions) -> Result<(), DaemonError> {
         ipc,
         stale,
         run: None,
+        run_snapshot: None,
         last_run: None,
         last_failure: None,
         runs: 0,
@@ -327,6 +329,8 @@ struct Supervisor {
     ipc: Result<IpcPublishers, String>,
     stale: StaleCleanup,
     run: Option<Arc<ActiveRun>>,
+    /// The current run's run.toml, completed at stop with what the LIDAR said about itself.
+    run_snapshot: Option<RunSnapshot>,
     /// The last closed run and how long it recorded, seconds.
     last_run: Option<(Arc<ActiveRun>, f64)>,
     /// Why the last run was stopped by an error.
@@ -417,11 +421,20 @@ impl Supervisor {
     fn open_run(&mut self, dir: &Path, started_unix_ns: u64) -> Result<Arc<ActiveRun>, String> {
         let config = &self.options.config;
         let layout = RunDir::new(dir);
-        let snapshot = config
-            .to_toml()
-            .map_err(|e| format!("config snapshot: {e}"))?;
-        write_synced(&layout.run_toml(), snapshot.as_bytes())
+        let camera = CameraRecord {
+            backend: if self.camera.is_some() {
+                backend_name(config.camera.backend).to_owned()
+            } else {
+                "none".to_owned()
+            },
+            identity: self.camera_stats.identity().unwrap_or_default(),
+        };
+        let snapshot = RunSnapshot::prepare(config, dir, utc_iso(started_unix_ns), camera)
+            .map_err(|e| format!("run.toml: {e}"))?;
+        snapshot
+            .write(&layout.run_toml())
             .map_err(|e| format!("{}: {e}", layout.run_toml().display()))?;
+        self.run_snapshot = Some(snapshot);
         let events_path = dir.join(EVENTS_FILE);
         let events =
             EventLog::open(&events_path).map_err(|e| format!("{}: {e}", events_path.display()))?;
@@ -490,6 +503,14 @@ impl Supervisor {
         }
         if self.camera.is_some() && camera.is_none() {
             log::error!("the camera thread did not close the frame store in time");
+        }
+        if let (Some(mut snapshot), Some(_)) = (self.run_snapshot.take(), lidar) {
+            // lidar.pcap is closed: what the unit said about itself goes into run.toml.
+            let layout = RunDir::new(&run.dir);
+            snapshot.add_lidar_unit(&layout.lidar_pcap(), self.options.config.lidar.port);
+            if let Err(e) = snapshot.write(&layout.run_toml()) {
+                log::error!("{}: {e}", layout.run_toml().display());
+            }
         }
         let lidar_packets = run.lidar_packets.load(Ordering::Relaxed);
         let camera_frames = run.camera_frames.load(Ordering::Relaxed);
@@ -693,11 +714,4 @@ pub fn disk_space(path: &Path) -> Option<(u64, u64)> {
         (s.blocks_available() as u64).saturating_mul(unit),
         (s.blocks() as u64).saturating_mul(unit),
     ))
-}
-
-fn write_synced(path: &Path, bytes: &[u8]) -> std::io::Result<()> {
-    use std::io::Write;
-    let mut f = std::fs::File::create(path)?;
-    f.write_all(bytes)?;
-    f.sync_all()
 }

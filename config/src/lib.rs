@@ -32,6 +32,7 @@ pub mod lidar;
 pub mod markers;
 pub mod noise;
 pub mod recording;
+pub mod run;
 mod template;
 #[cfg(test)]
 mod tests;
@@ -51,6 +52,7 @@ pub use lidar::{LidarBackend, LidarConfig, LidarModel};
 pub use markers::{ArucoDictionary, MarkersConfig, RangeMethod, RangeModel, UnknownIds};
 pub use noise::{NoiseConfig, RobustKernel};
 pub use recording::{OutputConfig, RecordingConfig};
+pub use run::{CameraRecord, LidarRecord, RunRecord};
 
 use checks::{quoted, Checks, Violation};
 use document::Document;
@@ -75,6 +77,9 @@ pub struct Config {
     pub output: OutputConfig,
     /// `[ipc]`: shared-memory services and the control socket.
     pub ipc: IpcConfig,
+    /// `[run]`: only in a run's `run.toml`: what the run was recorded with ([`run`]).
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub run: Option<RunRecord>,
 }
 
 /// A path-valued key that names an input which must exist before a run.

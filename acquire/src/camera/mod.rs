@@ -119,6 +119,7 @@ pub struct CameraStats {
     /// Host time of the latest frame, ns (0 before the first).
     pub last_frame_host_ns: AtomicU64,
     last_error: Mutex<Option<String>>,
+    identity: Mutex<Option<String>>,
 }
 
 impl CameraStats {
@@ -148,6 +149,14 @@ impl CameraStats {
 
     fn set_error(&self, e: String) {
         *self.last_error.lock().unwrap_or_else(|p| p.into_inner()) = Some(e);
+    }
+
+    /// What the opened source says it is (see [`open_source`]), once it is open.
+    pub fn identity(&self) -> Option<String> {
+        self.identity
+            .lock()
+            .unwrap_or_else(|p| p.into_inner())
+            .clone()
     }
 }
 
@@ -183,14 +192,22 @@ pub fn backend_name(backend: CameraBackend) -> &'static str {
 }
 
 /// Opens the configured camera source (on the calling thread); `lidar` is the LIDAR
-/// receiver's counters, which a LIDAR-anchored replay starts from.
+/// receiver's counters, which a LIDAR-anchored replay starts from. Also returns what the
+/// source is, for the run's provenance (`[run.camera]`): the IEEE-1394 vendor, model and
+/// GUID; the simulator's image size; the recording a replay reads.
 pub fn open_source(
     camera: &CameraConfig,
     lidar: Option<Arc<LidarStats>>,
-) -> Result<Box<dyn FrameSource>, String> {
+) -> Result<(Box<dyn FrameSource>, String), String> {
     match camera.backend {
         CameraBackend::Simulator => sim_head::paced_simulator(camera)
-            .map(|s| Box::new(s) as Box<dyn FrameSource>)
+            .map(|s| {
+                let identity = format!(
+                    "simulated Ladybug3, six {}x{} sensors",
+                    camera.sim_width, camera.sim_height
+                );
+                (Box::new(s) as Box<dyn FrameSource>, identity)
+            })
             .map_err(|e| format!("camera.backend = \"simulator\": {e}")),
         CameraBackend::Replay => {
             let Some(path) = &camera.replay_path else {
@@ -208,7 +225,10 @@ pub fn open_source(
                 camera.replay_anchor,
                 lidar,
             )
-            .map(|s| Box::new(s) as Box<dyn FrameSource>)
+            .map(|s| {
+                let identity = format!("replay of {}", dir.display());
+                (Box::new(s) as Box<dyn FrameSource>, identity)
+            })
             .map_err(|e| format!("camera.backend = \"replay\": {e}"))
         }
         CameraBackend::Dc1394 => open_dc1394(camera),
@@ -225,7 +245,7 @@ fn replay_store_dir(path: &Path) -> PathBuf {
     }
 }
 
-fn open_dc1394(camera: &CameraConfig) -> Result<Box<dyn FrameSource>, String> {
+fn open_dc1394(camera: &CameraConfig) -> Result<(Box<dyn FrameSource>, String), String> {
     use hal::dc1394::{CaptureSettings, Dc1394Source, JpegQuality};
     use hal::ladybug::Mode;
     let mode = match camera.mode {
@@ -246,7 +266,14 @@ fn open_dc1394(camera: &CameraConfig) -> Result<Box<dyn FrameSource>, String> {
         .guid
         .map_or_else(|| "the Ladybug3".to_owned(), |g| format!("camera {g}"));
     Dc1394Source::open(&settings)
-        .map(|s| Box::new(s) as Box<dyn FrameSource>)
+        .map(|s| {
+            let d = s.description();
+            let identity = format!(
+                "{} {} guid {:#018x} unit {}",
+                d.vendor, d.model, d.guid, d.unit
+            );
+            (Box::new(s) as Box<dyn FrameSource>, identity)
+        })
         .map_err(|e| {
             format!(
                 "camera.backend = \"dc1394\": cannot open {which}: {e} ({})",
@@ -287,7 +314,11 @@ impl CameraThread {
             .name("camera".to_owned())
             .spawn(move || {
                 let source = match open_source(&camera, lidar) {
-                    Ok(s) => s,
+                    Ok((s, identity)) => {
+                        *stats_t.identity.lock().unwrap_or_else(|p| p.into_inner()) =
+                            Some(identity);
+                        s
+                    }
                     Err(e) => {
                         let _ = opened_tx.send(Err(e));
                         return;

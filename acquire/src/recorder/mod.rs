@@ -5,7 +5,11 @@
 //! RECORDING_DIR/2026-12-13T23-17-07Z/   named by the UTC start time (-1, -2 ... on a clash)
 //!   .recording     marker: present while the run is being written; a run that still has it
 //!                  when no recorder is writing it was left by a crash and gets recovered
-//!   run.toml       the config snapshot (config::Config::to_toml)
+//!   run.toml       the config snapshot (config::Config::to_toml) and `[run]`: program, host,
+//!                  start, the camera's identity, the LIDAR unit's status-byte report
+//!                  (firmware, GPS, temperature, its stored calibration vs the one used),
+//!                  rewritten atomically at stop ([`provenance`])
+//!   calibration/   a copy of the LIDAR calibration file used (run.toml names the copy)
 //!   events.jsonl   start, stop, drops, gaps, errors (see [`events`])
 //!   lidar.pcap     every datagram from the sensor, raw, nanosecond pcap, record time = the
 //!                  kernel receive stamp (CLOCK_REALTIME), real source address and port
@@ -23,6 +27,7 @@
 pub mod events;
 pub mod lidar;
 pub mod pcap_tail;
+pub mod provenance;
 
 use std::fs;
 use std::io;
@@ -118,7 +123,7 @@ pub fn run_name(unix_ns: u64) -> String {
 }
 
 /// Gregorian date of a day count since 1970-01-01 (Howard Hinnant's `civil_from_days`).
-fn civil_from_days(z: i64) -> (i64, u32, u32) {
+pub(crate) fn civil_from_days(z: i64) -> (i64, u32, u32) {
     let z = z + 719_468;
     let era = z.div_euclid(146_097);
     let doe = z.rem_euclid(146_097);

@@ -82,7 +82,7 @@ mod live {
     use super::*;
     use crate::dc1394::camera::{Capture, Context};
     use crate::dc1394::fd::{monotonic_ns, realtime_ns};
-    use crate::dc1394::info::Format7Setup;
+    use crate::dc1394::info::{CameraDescription, Format7Setup};
     use crate::dc1394::settings::CaptureSettings;
     use crate::dc1394::Error;
     use crate::ladybug::frame::Frame;
@@ -131,6 +131,11 @@ mod live {
                 stats: CaptureStats::default(),
                 pending_dropped: 0,
             })
+        }
+
+        /// What libdc1394 knows about the camera (vendor, model, GUID).
+        pub fn description(&self) -> CameraDescription {
+            self.capture.camera().description()
         }
 
         /// How the capture was set up.

@@ -70,6 +70,11 @@ impl Dc1394Source {
     }
 
     /// Unreachable: no source exists in this build.
+    pub fn description(&self) -> CameraDescription {
+        match self.never {}
+    }
+
+    /// Unreachable: no source exists in this build.
     pub fn setup(&self) -> Format7Setup {
         match self.never {}
     }

@@ -1,0 +1,347 @@
+//! What a run was recorded with: the `[run]` table of its `run.toml` (config::run), and the
+//! copy of the LIDAR calibration file it used.
+//!
+//! At start the snapshot is written with what is known then: the program, host, start time,
+//! the camera's identity, and the calibration file, copied into `calibration/` with its
+//! SHA-256 (the snapshot's `lidar.calibration` then names the copy, relative to the run, so
+//! `Config::load(run.toml)` uses exactly the file the run was recorded with). The Velodyne
+//! says who it is only through the status bytes of its data packets (firmware `V`, GPS `G`,
+//! temperature `T`, and over 4,160 packets its stored calibration block), so at stop the
+//! head of the run's own `lidar.pcap` is read back and the snapshot is rewritten atomically.
+//! Reading the recording, rather than decoding on the writer thread, keeps the hot path as
+//! it is and describes what was actually recorded.
+
+use std::fs;
+use std::io::{self, Write};
+use std::path::{Path, PathBuf};
+
+use config::{CameraRecord, Config, LidarRecord, RunRecord};
+use hal::pcap::PcapFile;
+use hal::velodyne::calibration::Calibration;
+use hal::velodyne::status::StatusCycleAssembler;
+use hal::velodyne::Packet;
+use sha2::{Digest, Sha256};
+
+/// Where the copied calibration goes inside a run.
+pub const CALIBRATION_DIR: &str = "calibration";
+/// Data packets read at stop looking for the status cycle: a whole calibration block takes
+/// 4,160 (260 cycles of 16); twice that tolerates a start mid-cycle and a few losses.
+const STATUS_PACKETS_READ: usize = 8_320;
+
+/// The config snapshot of a run and its provenance, before it is written.
+#[derive(Debug, Clone)]
+pub struct RunSnapshot {
+    /// The config as recorded: `lidar.calibration` names the run's own copy, `run` is set.
+    pub config: Config,
+    /// The per-laser calibration the run decodes with (the file's, or the bundled one), to
+    /// compare with the one the unit streams.
+    pub used_calibration: Calibration,
+}
+
+impl RunSnapshot {
+    /// Copies the calibration into `dir/calibration/` and builds the snapshot of `config`
+    /// for a run started at `started_utc`, with the camera described as `camera`.
+    pub fn prepare(
+        config: &Config,
+        dir: &Path,
+        started_utc: String,
+        camera: CameraRecord,
+    ) -> io::Result<RunSnapshot> {
+        let mut snapshot = config.clone();
+        let mut lidar = LidarRecord {
+            calibration_source: "bundled".to_owned(),
+            ..LidarRecord::default()
+        };
+        let mut used_calibration = Calibration::builtin_hdl64e_s2();
+        if let Some(source) = &config.lidar.calibration {
+            let bytes = fs::read(source).map_err(|e| annotate(source, "reading", e))?;
+            used_calibration = Calibration::load(source).map_err(|e| {
+                io::Error::new(
+                    io::ErrorKind::InvalidData,
+                    format!("{}: {e}", source.display()),
+                )
+            })?;
+            let name = source
+                .file_name()
+                .map_or_else(|| "calibration".into(), |n| n.to_owned());
+            let relative = Path::new(CALIBRATION_DIR).join(name);
+            fs::create_dir_all(dir.join(CALIBRATION_DIR))?;
+            write_synced(&dir.join(&relative), &bytes)?;
+            lidar.calibration_source = source.display().to_string();
+            lidar.calibration_sha256 = hex(&Sha256::digest(&bytes));
+            snapshot.lidar.calibration = Some(relative);
+        }
+        snapshot.run = Some(RunRecord {
+            truthcart_version: env!("CARGO_PKG_VERSION").to_owned(),
+            host: nix::unistd::gethostname()
+                .ok()
+                .and_then(|h| h.into_string().ok())
+                .unwrap_or_default(),
+            started_utc,
+            lidar,
+            camera,
+        });
+        Ok(RunSnapshot {
+            config: snapshot,
+            used_calibration,
+        })
+    }
+
+    /// Writes `run.toml` at `path`: to a temporary file, synced, renamed over the old one and
+    /// the directory synced, so a crash leaves the old snapshot or the new, never half.
+    pub fn write(&self, path: &Path) -> io::Result<()> {
+        let text = self
+            .config
+            .to_toml()
+            .map_err(|e| io::Error::new(io::ErrorKind::InvalidData, e.to_string()))?;
+        let tmp = path.with_extension("toml.tmp");
+        write_synced(&tmp, text.as_bytes())?;
+        fs::rename(&tmp, path)?;
+        if let Some(dir) = path.parent() {
+            fs::File::open(dir)?.sync_all()?;
+        }
+        Ok(())
+    }
+
+    /// Fills in what the Velodyne reported about itself in the first packets of `pcap`.
+    /// A pcap that cannot be read (a run stopped before any packet) leaves the fields unset.
+    pub fn add_lidar_unit(&mut self, pcap: &Path, data_port: u16) {
+        let Some(run) = self.config.run.as_mut() else {
+            return;
+        };
+        match read_unit(pcap, data_port) {
+            Ok(unit) => unit.fill(&mut run.lidar, &self.used_calibration),
+            Err(e) => log::warn!("{}: no unit status read: {e}", pcap.display()),
+        }
+    }
+}
+
+/// What the status bytes said.
+#[derive(Debug, Default)]
+struct UnitReport {
+    firmware_version: Option<u8>,
+    gps_status: Option<u8>,
+    temperature_c: Option<u8>,
+    block: Option<hal::velodyne::status::CalibrationBlock>,
+}
+
+impl UnitReport {
+    fn fill(self, lidar: &mut LidarRecord, used: &Calibration) {
+        lidar.firmware_version = self.firmware_version;
+        lidar.gps_status = self.gps_status;
+        lidar.temperature_c = self.temperature_c;
+        lidar.unit_calibration_block = self.block.is_some();
+        if let Some(block) = self.block {
+            lidar.unit_calibration_differences = block
+                .to_calibration()
+                .ok()
+                .map(|unit| used.compare(&unit).len() as u32);
+            let meta = block.meta();
+            lidar.unit_motor_rpm = Some(meta.motor_rpm);
+            lidar.unit_calibration_date = meta.calibration_date.map(|d| {
+                format!(
+                    "{:04}-{:02}-{:02}T{:02}:{:02}:{:02}",
+                    2000 + u32::from(d.year_since_2000),
+                    d.month,
+                    d.day,
+                    d.hour,
+                    d.minute,
+                    d.second
+                )
+            });
+        }
+    }
+}
+
+fn read_unit(pcap: &Path, data_port: u16) -> Result<UnitReport, String> {
+    let file = PcapFile::open(pcap).map_err(|e| e.to_string())?;
+    let datagrams = file.datagrams(Some(data_port)).map_err(|e| e.to_string())?;
+    let mut assembler = StatusCycleAssembler::new();
+    let mut report = UnitReport::default();
+    // Malformed packets are in the recording too (nothing the sensor sent is dropped); they
+    // carry no trustworthy status bytes and are skipped here.
+    for datagram in datagrams
+        .filter_map(|d| Packet::new_checked(d.payload).ok())
+        .take(STATUS_PACKETS_READ)
+    {
+        if let Some(block) = assembler.push(datagram.status_type(), datagram.status_value()) {
+            report.block = Some(block);
+        }
+        if report.block.is_some() && assembler.unit_status().is_some() {
+            break;
+        }
+    }
+    if let Some(unit) = assembler.unit_status() {
+        report.firmware_version = Some(unit.firmware_version);
+        report.gps_status = Some(unit.gps_status);
+        report.temperature_c = Some(unit.temperature_c);
+    }
+    Ok(report)
+}
+
+/// `unix_ns` as `YYYY-MM-DDTHH:MM:SSZ` (UTC).
+pub fn utc_iso(unix_ns: u64) -> String {
+    let secs = unix_ns / 1_000_000_000;
+    let (y, m, d) = super::civil_from_days((secs / 86_400) as i64);
+    let rem = secs % 86_400;
+    format!(
+        "{y:04}-{m:02}-{d:02}T{:02}:{:02}:{:02}Z",
+        rem / 3600,
+        rem % 3600 / 60,
+        rem % 60
+    )
+}
+
+fn write_synced(path: &Path, bytes: &[u8]) -> io::Result<()> {
+    let mut file = fs::File::create(path).map_err(|e| annotate(path, "creating", e))?;
+    file.write_all(bytes)?;
+    file.sync_all()
+}
+
+fn annotate(path: &Path, what: &str, e: io::Error) -> io::Error {
+    io::Error::new(e.kind(), format!("{what} {}: {e}", path.display()))
+}
+
+fn hex(bytes: &[u8]) -> String {
+    bytes.iter().map(|b| format!("{b:02x}")).collect()
+}
+
+/// The calibration copy's path inside `run_dir`, if the snapshot names one.
+pub fn calibration_copy(run_dir: &Path, snapshot: &Config) -> Option<PathBuf> {
+    snapshot.lidar.calibration.as_ref().map(|p| run_dir.join(p))
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use hal::pcap::{PcapWriter, PcapWriterOptions};
+    use hal::velodyne::test_pattern::{TestPattern, TestPatternConfig};
+
+    #[test]
+    fn start_times_read_as_utc() {
+        assert_eq!(utc_iso(0), "1970-01-01T00:00:00Z");
+        assert_eq!(utc_iso(1_797_220_800_000_000_000), "2026-12-14T04:00:00Z");
+    }
+
+    #[test]
+    fn the_snapshot_names_its_own_calibration_copy_and_loads() {
+        let dir = tempfile::tempdir().expect("tempdir");
+        let source = dir.path().join("64e_s2.1.yaml");
+        let original = fs::read(BUNDLED_YAML).expect("the bundled calibration");
+        fs::write(&source, &original).expect("calibration");
+        let mut config = Config::default();
+        config.lidar.calibration = Some(source.clone());
+        let run = dir.path().join("run");
+        fs::create_dir_all(&run).expect("run dir");
+        let snapshot = RunSnapshot::prepare(
+            &config,
+            &run,
+            "2026-12-14T04:00:00Z".to_owned(),
+            CameraRecord {
+                backend: "simulator".to_owned(),
+                identity: "test".to_owned(),
+            },
+        )
+        .expect("prepare");
+        snapshot.write(&run.join("run.toml")).expect("write");
+        // Editing the original afterwards does not touch the run.
+        fs::write(&source, b"<edited/>").expect("edit");
+        let text = fs::read_to_string(run.join("run.toml")).expect("read");
+        let loaded = Config::from_toml_str(&text, "run.toml").expect("loads");
+        let copy = calibration_copy(&run, &loaded).expect("copy named");
+        assert_eq!(fs::read(copy).expect("copy"), original);
+        let record = loaded.run.expect("[run]");
+        assert_eq!(
+            record.lidar.calibration_source,
+            source.display().to_string()
+        );
+        assert_eq!(
+            record.lidar.calibration_sha256,
+            hex(&Sha256::digest(&original))
+        );
+        assert_eq!(record.lidar.calibration_sha256.len(), 64);
+        assert_eq!(record.camera.backend, "simulator");
+        assert_eq!(record.started_utc, "2026-12-14T04:00:00Z");
+        assert!(!run.join("run.toml.tmp").exists());
+
+        // A calibration that does not parse stops the start with the file named.
+        fs::write(&source, b"not a calibration").expect("corrupt");
+        let e = RunSnapshot::prepare(&config, &run, String::new(), CameraRecord::default())
+            .expect_err("bad calibration");
+        assert!(e.to_string().contains("64e_s2.1.yaml"), "{e}");
+    }
+
+    const BUNDLED_YAML: &str = concat!(
+        env!("CARGO_MANIFEST_DIR"),
+        "/../hal/data/64e_s2.1-sztaki.yaml"
+    );
+
+    /// A synthetic HDL-64E S2 capture of `packets` packets with the bundled calibration in
+    /// its status bytes.
+    fn write_capture(path: &Path, packets: u64) {
+        let config = TestPatternConfig {
+            packets: Some(packets),
+            ..TestPatternConfig::default()
+        };
+        let mut pattern =
+            TestPattern::new(config, &Calibration::builtin_hdl64e_s2()).expect("pattern");
+        let mut writer = PcapWriter::create(path, PcapWriterOptions::default()).expect("pcap");
+        let mut t_ns = 1_700_000_000_000_000_000u64;
+        while let Some(bytes) = pattern.next_bytes() {
+            writer.write_payload(t_ns, &bytes).expect("write");
+            t_ns += 288_000;
+        }
+        writer.sync().expect("sync");
+    }
+
+    #[test]
+    fn the_unit_reports_itself_through_the_status_bytes_of_the_recording() {
+        let dir = tempfile::tempdir().expect("tempdir");
+        let pcap = dir.path().join("lidar.pcap");
+        // One whole calibration cycle is 4,160 packets; start anywhere in it.
+        write_capture(&pcap, 6_000);
+        let mut snapshot = RunSnapshot::prepare(
+            &Config::default(),
+            dir.path(),
+            String::new(),
+            CameraRecord::default(),
+        )
+        .expect("prepare");
+        snapshot.add_lidar_unit(&pcap, 2368);
+        let lidar = snapshot.config.run.expect("[run]").lidar;
+        assert_eq!(lidar.calibration_source, "bundled");
+        assert_eq!(lidar.firmware_version, Some(0x38));
+        assert_eq!(lidar.temperature_c, Some(40));
+        assert!(lidar.unit_calibration_block);
+        assert_eq!(lidar.unit_motor_rpm, Some(600));
+        assert_eq!(lidar.unit_calibration_differences, Some(0));
+
+        // A calibration file that is not the unit's: the differences are counted.
+        let mut other = Calibration::builtin_hdl64e_s2();
+        other.lasers[5].vert_correction_rad += 0.01;
+        let mut snapshot = RunSnapshot::prepare(
+            &Config::default(),
+            dir.path(),
+            String::new(),
+            CameraRecord::default(),
+        )
+        .expect("prepare");
+        snapshot.used_calibration = other;
+        snapshot.add_lidar_unit(&pcap, 2368);
+        let lidar = snapshot.config.run.expect("[run]").lidar;
+        assert!(lidar.unit_calibration_differences.unwrap_or(0) >= 1);
+
+        // No recording: nothing is invented.
+        let mut empty = RunSnapshot::prepare(
+            &Config::default(),
+            dir.path(),
+            String::new(),
+            CameraRecord::default(),
+        )
+        .expect("prepare");
+        empty.add_lidar_unit(&dir.path().join("missing.pcap"), 2368);
+        let lidar = empty.config.run.expect("[run]").lidar;
+        assert_eq!(lidar.firmware_version, None);
+        assert!(!lidar.unit_calibration_block);
+    }
+}
