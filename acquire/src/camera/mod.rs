@@ -623,12 +623,8 @@ fn close(mut rec: Recording) -> CameraStopReport {
 /// A write failed: log it, close the store, recover it (cut the torn record, rebuild the
 /// index) and mark the run failed.
 fn fail(rec: Recording, error: frame_store::FrameStoreError) -> CameraStopReport {
-    let full = error.is_storage_full();
-    log::error!("camera recording stopped: {error}");
-    let _ = rec.run.events.log(
-        if full { "disk_full" } else { "write_error" },
-        json!({"stream": "camera", "error": error.to_string()}),
-    );
+    rec.run
+        .stream_failed("camera", error.is_storage_full(), &error);
     let Recording {
         writer, dir, run, ..
     } = rec;
@@ -642,10 +638,6 @@ fn fail(rec: Recording, error: frame_store::FrameStoreError) -> CameraStopReport
     };
     run.camera_frames.store(frames, Ordering::Relaxed);
     run.camera_bytes.store(bytes, Ordering::Relaxed);
-    run.fail(format!(
-        "{}: camera: {error}",
-        if full { "disk full" } else { "write error" }
-    ));
     CameraStopReport {
         frames,
         bytes,

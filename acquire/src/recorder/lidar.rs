@@ -348,13 +348,8 @@ fn log_drops(rec: &mut Recording) {
 /// A write failed: log it, close the file, cut it back to its last whole record and mark the
 /// run failed (the daemon then stops the rest of the run).
 fn fail(rec: Recording, error: PcapWriteError) -> LidarStopReport {
-    let full = is_storage_full(&error);
-    let kind = if full { "disk_full" } else { "write_error" };
-    log::error!("lidar recording stopped: {error}");
-    let _ = rec
-        .run
-        .events
-        .log(kind, json!({"stream": "lidar", "error": error.to_string()}));
+    rec.run
+        .stream_failed("lidar", is_storage_full(&error), &error);
     let Recording {
         writer, path, run, ..
     } = rec;
@@ -369,10 +364,6 @@ fn fail(rec: Recording, error: PcapWriteError) -> LidarStopReport {
     };
     run.lidar_packets.store(packets, Ordering::Relaxed);
     run.lidar_bytes.store(bytes, Ordering::Relaxed);
-    run.fail(format!(
-        "{}: lidar: {error}",
-        if full { "disk full" } else { "write error" }
-    ));
     LidarStopReport {
         packets,
         bytes,

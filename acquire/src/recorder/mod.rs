@@ -93,6 +93,23 @@ impl ActiveRun {
         self.failed.store(true, Ordering::Release);
     }
 
+    /// A stream's writer had to stop (`stream` is `"lidar"` or `"camera"`): logs it, records
+    /// a `disk_full` or `write_error` event and marks the run failed, so the daemon closes the
+    /// rest of it. The caller then cuts its own file back to whole records.
+    pub fn stream_failed(&self, stream: &str, storage_full: bool, error: &dyn std::fmt::Display) {
+        log::error!("{stream} recording stopped: {error}");
+        let (event, what) = if storage_full {
+            ("disk_full", "disk full")
+        } else {
+            ("write_error", "write error")
+        };
+        let _ = self.events.log(
+            event,
+            serde_json::json!({"stream": stream, "error": error.to_string()}),
+        );
+        self.fail(format!("{what}: {stream}: {error}"));
+    }
+
     /// Why the run failed, if it did.
     pub fn failure(&self) -> Option<String> {
         self.failure
