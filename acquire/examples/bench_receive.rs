@@ -9,12 +9,13 @@
 //!
 //! ```text
 //! bench_receive [--seconds S] [--rates R1,R2,...] [--receive-buffer BYTES] [--ring-slots N]
-//!               [--spin | --poll-us US]
+//!               [--spin]
 //! ```
 //!
-//! `--spin`: the consumer busy-polls instead of sleeping when the ring is empty (lower
-//! latency, one more busy core); `--poll-us`: how long it sleeps (default 100 us). Pacing: the sender tops up to the due count every 250 us, so
-//! at high rates packets leave in small bursts (at 150k pkt/s, about 38 per tick).
+//! The consumer sleeps on an empty ring until the receive thread's push wakes it
+//! (`PacketConsumer::pop_timeout`); `--spin`: it busy-polls instead (the latency floor, one
+//! more busy core). Pacing: the sender tops up to the due count every 250 us, so at high
+//! rates packets leave in small bursts (at 150k pkt/s, about 38 per tick).
 
 use std::net::{Ipv4Addr, SocketAddr, UdpSocket};
 use std::sync::atomic::{AtomicBool, Ordering};
@@ -35,7 +36,6 @@ struct Args {
     receive_buffer: u64,
     ring_slots: usize,
     spin: bool,
-    poll: Duration,
 }
 
 fn parse_args() -> Result<Args, String> {
@@ -47,7 +47,6 @@ fn parse_args() -> Result<Args, String> {
         receive_buffer: 8 << 20,
         ring_slots: ReceiverOptions::default().ring_slots,
         spin: false,
-        poll: ReceiverOptions::default().poll_interval,
     };
     let mut it = std::env::args().skip(1);
     while let Some(flag) = it.next() {
@@ -65,9 +64,6 @@ fn parse_args() -> Result<Args, String> {
             }
             "--ring-slots" => args.ring_slots = value()?.parse().map_err(|e| format!("{e}"))?,
             "--spin" => args.spin = true,
-            "--poll-us" => {
-                args.poll = Duration::from_micros(value()?.parse().map_err(|e| format!("{e}"))?)
-            }
             other => return Err(format!("unknown argument {other:?}")),
         }
     }
@@ -187,7 +183,6 @@ fn main() {
     };
     let options = ReceiverOptions {
         ring_slots: args.ring_slots,
-        poll_interval: args.poll,
         ..ReceiverOptions::default()
     };
     let (receiver, mut consumer) = LidarReceiver::start_with(&config, &options).expect("start");
@@ -209,7 +204,7 @@ fn main() {
         if args.spin {
             "spinning"
         } else {
-            "polling every 100 us"
+            "woken by each push"
         },
     );
 

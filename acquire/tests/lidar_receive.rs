@@ -579,3 +579,79 @@ fn bad_settings_are_refused_with_their_name() {
     let err = LidarReceiver::start_with(&loopback_config(None), &options).expect_err("batch 0");
     assert!(err.to_string().contains("batch"), "{err}");
 }
+
+/// A consumer sleeping on the empty ring is woken by every push, not by a timer: datagrams
+/// sent one at a time, each only after the previous one was popped (so the consumer is just
+/// going to sleep when the next lands), all arrive, in order, and no wait for one runs to
+/// its timeout (which a lost wake-up would).
+#[test]
+fn a_sleeping_consumer_is_woken_by_every_push() {
+    const ROUNDS: u64 = 5_000;
+    let (receiver, mut consumer, destination) = start(None, ReceiverOptions::default());
+    let packets = valid_packets(64, 9);
+    let socket = sender(SENSOR_IP);
+    let timeout = Duration::from_secs(5);
+    let mut slowest = Duration::ZERO;
+    for i in 0..ROUNDS {
+        socket
+            .send_to(&packets[i as usize % packets.len()], destination)
+            .expect("send");
+        let t = Instant::now();
+        let got = consumer
+            .pop_timeout(timeout)
+            .expect("every datagram arrives");
+        slowest = slowest.max(t.elapsed());
+        assert_eq!(got.sequence(), i);
+        assert_eq!(got.payload(), &packets[i as usize % packets.len()][..]);
+    }
+    assert!(
+        slowest < timeout,
+        "a wait ran to its timeout: a lost wake-up"
+    );
+    assert_eq!(receiver.stats().delivered(), ROUNDS);
+    receiver.stop().expect("stop");
+}
+
+/// A waker interrupts the consumer's wait at once (the writer thread's commands), and an
+/// interruption sent while nobody waits ends the next wait instead of being lost.
+#[test]
+fn a_waker_interrupts_the_wait_for_datagrams() {
+    let (receiver, mut consumer, _destination) = start(None, ReceiverOptions::default());
+    let waker = consumer.waker();
+    let interrupter = std::thread::spawn(move || {
+        std::thread::sleep(Duration::from_millis(50));
+        waker.interrupt();
+    });
+    let t = Instant::now();
+    assert!(consumer.pop_timeout(Duration::from_secs(30)).is_none());
+    assert!(t.elapsed() < Duration::from_secs(20), "not interrupted");
+    interrupter.join().expect("interrupter");
+
+    consumer.waker().interrupt();
+    let t = Instant::now();
+    assert!(consumer.pop_timeout(Duration::from_secs(30)).is_none());
+    assert!(
+        t.elapsed() < Duration::from_secs(20),
+        "the early interruption was lost"
+    );
+    // Taken: the next wait runs to its timeout.
+    assert!(consumer.pop_timeout(Duration::from_millis(20)).is_none());
+    assert!(consumer.is_receiving());
+    receiver.stop().expect("stop");
+}
+
+/// The end of receiving wakes a sleeping consumer: a wait with a long timeout returns as
+/// soon as the receiver stops.
+#[test]
+fn stopping_the_receiver_wakes_a_waiting_consumer() {
+    let (receiver, mut consumer, _destination) = start(None, ReceiverOptions::default());
+    let stopper = std::thread::spawn(move || {
+        std::thread::sleep(Duration::from_millis(50));
+        receiver.stop().expect("stop");
+    });
+    let t = Instant::now();
+    assert!(consumer.pop_timeout(Duration::from_secs(30)).is_none());
+    assert!(t.elapsed() < Duration::from_secs(20), "slept past the stop");
+    assert!(!consumer.is_receiving());
+    stopper.join().expect("stopper");
+}

@@ -2,17 +2,19 @@
 //!
 //! ```text
 //!  socket (SO_RCVBUF, SO_TIMESTAMPNS, SO_RXQ_OVFL)
-//!    │  recvmmsg, straight into ring slots           receive thread: receive, stamp, push
-//!    ▼
+//!    │  recvmmsg, straight into ring slots           receive thread: receive, stamp, push,
+//!    ▼                                                wake the consumer if it sleeps
 //!  ring of preallocated PacketSlots (lock-free SPSC)  full ring: datagram counted, not kept
 //!    │
 //!    ▼
-//!  PacketConsumer::pop -> ReceivedPacket             consumer: validate, count by kind
+//!  PacketConsumer::pop -> ReceivedPacket             consumer: validate, count by kind;
+//!                                                     sleeps on a futex while empty
 //! ```
 //!
 //! - [`socket`]: binds and sizes the socket, turns on kernel stamps and drop counts.
 //! - [`receiver`]: the receive thread.
 //! - [`ring`]: the slot ring and its consumer end.
+//! - [`wake`]: how a consumer sleeps on an empty ring and the receive thread wakes it.
 //! - [`stats`]: the counters, and their serialisable snapshot.
 //!
 //! ```no_run
@@ -32,6 +34,7 @@ pub mod receiver;
 pub mod ring;
 pub mod socket;
 pub mod stats;
+pub mod wake;
 
 use std::io;
 use std::net::{IpAddr, SocketAddrV4};
@@ -47,6 +50,7 @@ pub use receiver::MAX_BATCH;
 pub use ring::{PacketConsumer, PacketSlot, ReceivedPacket, SLOT_PAYLOAD_CAPACITY};
 pub use socket::SocketSetup;
 pub use stats::{LidarReceiveSnapshot, LidarStats};
+pub use wake::Waker;
 
 use crate::clock::ClockOffset;
 
@@ -67,12 +71,6 @@ pub struct ReceiverOptions {
     /// too: the sensor broadcasts, and every such socket gets its own copy. (Had the sensor a
     /// unicast destination, the kernel would hand each datagram to only one of them.)
     pub reuse_address: bool,
-    /// How long a waiting consumer ([`PacketConsumer::pop_timeout`]) sleeps between looks at
-    /// the ring. The receive thread makes no wake-up call (a futex syscall per packet), so
-    /// waiting consumers poll: each look costs a wake-up (about 1% of a core per 1000/s on
-    /// these machines), and a packet waits up to this long plus timer slack. The default
-    /// 100 us is a third of the HDL-64E's packet period.
-    pub poll_interval: Duration,
 }
 
 impl Default for ReceiverOptions {
@@ -82,7 +80,6 @@ impl Default for ReceiverOptions {
             batch: 32,
             read_timeout: Duration::from_millis(100),
             reuse_address: true,
-            poll_interval: Duration::from_micros(100),
         }
     }
 }
@@ -170,12 +167,14 @@ impl LidarReceiver {
         let (producer, consumer) = ring::packet_ring(options.ring_slots);
         let stop = Arc::new(AtomicBool::new(false));
         let receiving = Arc::new(AtomicBool::new(true));
+        let wake = Arc::new(wake::WakeWord::default());
         let thread = receiver::ReceiveThread {
             socket,
             ring: producer,
             stats: stats.clone(),
             stop: stop.clone(),
             receiving: receiving.clone(),
+            wake: wake.clone(),
             sensor_address,
             clock,
             batch: options.batch,
@@ -188,8 +187,8 @@ impl LidarReceiver {
             consumer,
             stats.clone(),
             receiving,
+            wake,
             local_address.port(),
-            options.poll_interval,
         );
         Ok((
             LidarReceiver {
@@ -248,13 +247,6 @@ fn check_options(options: &ReceiverOptions) -> Result<(), LidarReceiveError> {
     }
     if !(1..=MAX_BATCH).contains(&options.batch) {
         return bad("batch", options.batch.to_string(), "1 to 64");
-    }
-    if options.poll_interval.is_zero() || options.poll_interval > Duration::from_secs(1) {
-        return bad(
-            "poll_interval",
-            format!("{:?}", options.poll_interval),
-            "above zero and at most 1 s",
-        );
     }
     if options.read_timeout.is_zero() || options.read_timeout > Duration::from_secs(10) {
         return bad(

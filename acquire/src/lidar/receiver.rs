@@ -5,7 +5,9 @@
 //! messages (kernel receive stamp, kernel drop counter) and source address, and one release
 //! of the accepted slots to the consumer. No allocation (every buffer is made before the
 //! loop), no lock (the ring is lock-free SPSC, counters are atomics), no syscall but the
-//! receive itself (clock reads are vDSO calls; a failing socket is the one path that sleeps).
+//! receive itself (clock reads are vDSO calls; a failing socket is the one path that sleeps),
+//! with one accepted exception: after a lap that pushed, a `FUTEX_WAKE` if the consumer is
+//! asleep waiting for it ([`super::wake`]; a fence and a load when it is not).
 //!
 //! `libc::recvmmsg` is called directly rather than nix's `recvmmsg`: nix 0.30 reuses its
 //! `MultiHeaders` without restoring `msg_controllen`, which the kernel overwrites on return
@@ -30,6 +32,7 @@ use socket2::Socket;
 
 use super::ring::{PacketSlot, SLOT_PAYLOAD_CAPACITY};
 use super::stats::{LidarStats, ReceiveCounts};
+use super::wake::WakeWord;
 use crate::clock::{monotonic_ns, realtime_ns, ClockOffset};
 
 /// Most datagrams one `recvmmsg` may return (the batch option is clamped to this).
@@ -193,25 +196,27 @@ pub(crate) struct ReceiveThread {
     pub stats: Arc<LidarStats>,
     pub stop: Arc<AtomicBool>,
     pub receiving: Arc<AtomicBool>,
+    pub wake: Arc<WakeWord>,
     pub sensor_address: Option<Ipv4Addr>,
     pub clock: ClockOffset,
     pub batch: usize,
 }
 
-/// Clears the "receiving" flag however the thread ends (a panic included), so a waiting
-/// consumer learns that no more datagrams will come.
-struct ReceivingFlag(Arc<AtomicBool>);
+/// Clears the "receiving" flag however the thread ends (a panic included), and wakes a
+/// sleeping consumer, so it learns at once that no more datagrams will come.
+struct ReceivingFlag(Arc<AtomicBool>, Arc<WakeWord>);
 
 impl Drop for ReceivingFlag {
     fn drop(&mut self) {
         self.0.store(false, Ordering::Release);
+        self.1.wake_if_sleeping();
     }
 }
 
 impl ReceiveThread {
     /// Runs until `stop` is set (noticed within one read timeout).
     pub fn run(mut self) {
-        let _flag = ReceivingFlag(self.receiving.clone());
+        let _flag = ReceivingFlag(self.receiving.clone(), self.wake.clone());
         let fd = self.socket.as_raw_fd();
         let batch = self.batch.clamp(1, MAX_BATCH);
         let mut headers = MessageHeaders::new(batch);
@@ -262,6 +267,7 @@ impl ReceiveThread {
                 }
             };
 
+            let pushed_before = counts.pushed;
             let mut accepted = 0;
             for (i, &target) in targets[..received].iter().enumerate() {
                 let meta = headers.meta(i);
@@ -348,6 +354,11 @@ impl ReceiveThread {
                 let occupied = self.ring.occupied_len() as u64;
                 counts.ring_high_water = counts.ring_high_water.max(occupied);
             }
+            if counts.pushed != pushed_before {
+                // After the push is published (the write index store above), before the
+                // bookkeeping: a sleeping consumer starts as soon as possible.
+                self.wake.wake_if_sleeping();
+            }
             self.check_clock(&mut next_clock_check_ns, &mut counts);
             self.stats.publish_receive(&counts);
         }
@@ -413,6 +424,7 @@ mod tests {
             stats: stats.clone(),
             stop: stop.clone(),
             receiving: Arc::new(AtomicBool::new(true)),
+            wake: Arc::new(WakeWord::default()),
             sensor_address,
             clock,
             batch: MAX_BATCH,

@@ -3,7 +3,8 @@
 //!
 //! The kernel writes each datagram straight into a vacant slot (no copy in user space); the
 //! consumer reads it in place through [`ReceivedPacket`] and releases the slot when that guard
-//! is dropped. Nothing is allocated after start.
+//! is dropped. Nothing is allocated after start. A consumer that finds the ring empty sleeps
+//! until the receive thread pushes ([`super::wake`]), rather than polling.
 
 use std::convert::Infallible;
 use std::fmt;
@@ -11,7 +12,7 @@ use std::net::{Ipv4Addr, SocketAddr, SocketAddrV4};
 use std::ops::Deref;
 use std::sync::atomic::{AtomicBool, Ordering};
 use std::sync::Arc;
-use std::time::{Duration, Instant};
+use std::time::Duration;
 
 use hal::source::{LidarPacketMeta, LidarSource};
 use hal::velodyne::{MalformedKind, Packet, PacketError, PAYLOAD_LEN};
@@ -19,6 +20,7 @@ use ringbuf::traits::{Consumer, Observer, Split};
 use ringbuf::{HeapCons, HeapProd, HeapRb};
 
 use super::stats::LidarStats;
+use super::wake::{Wake, WakeWord, Waker};
 
 /// Payload bytes a slot holds: 1472 is the largest UDP payload one standard 1500-byte
 /// Ethernet frame carries, so anything the sensor can send unfragmented fits (a data packet
@@ -177,8 +179,8 @@ pub struct PacketConsumer {
     ring: HeapCons<PacketSlot>,
     stats: Arc<LidarStats>,
     receiving: Arc<AtomicBool>,
+    wake: Arc<WakeWord>,
     local_port: u16,
-    poll_interval: Duration,
 }
 
 impl PacketConsumer {
@@ -186,15 +188,15 @@ impl PacketConsumer {
         ring: HeapCons<PacketSlot>,
         stats: Arc<LidarStats>,
         receiving: Arc<AtomicBool>,
+        wake: Arc<WakeWord>,
         local_port: u16,
-        poll_interval: Duration,
     ) -> PacketConsumer {
         PacketConsumer {
             ring,
             stats,
             receiving,
+            wake,
             local_port,
-            poll_interval,
         }
     }
 
@@ -214,23 +216,32 @@ impl PacketConsumer {
         })
     }
 
-    /// Like [`PacketConsumer::pop`], but waits up to `timeout` for a datagram, looking at the
-    /// ring every [`ReceiverOptions::poll_interval`](super::ReceiverOptions). Returns `None` at the timeout, or at once when the receiver has
-    /// stopped and the ring is empty.
+    /// Like [`PacketConsumer::pop`], but sleeps up to `timeout` for a datagram, woken by the
+    /// receive thread's push. Returns `None` at the timeout, when a [`Waker`] interrupts the
+    /// wait, or at once when the receiver has stopped and the ring is empty.
     pub fn pop_timeout(&mut self, timeout: Duration) -> Option<ReceivedPacket<'_>> {
-        let deadline = Instant::now() + timeout;
-        loop {
-            // Read the flag before looking at the ring: the receive thread clears it only
-            // after its last push, so "stopped and empty" is final.
-            let receiving = self.is_receiving();
-            if !self.ring.is_empty() {
-                return self.pop();
-            }
-            if !receiving || Instant::now() >= deadline {
-                return None;
-            }
-            std::thread::sleep(self.poll_interval);
+        if self.ring.is_empty() {
+            let ring = &self.ring;
+            let receiving = &self.receiving;
+            // The receive thread clears the flag only after its last push (and then wakes
+            // this sleep), so "stopped and empty" is final.
+            self.wake.sleep(timeout, || {
+                !ring.is_empty() || !receiving.load(Ordering::Acquire)
+            });
         }
+        self.pop()
+    }
+
+    /// Sleeps up to `timeout` or until a [`Waker`] interrupts, whatever the ring holds: the
+    /// wait of a thread with nothing to consume (the receiver has stopped) but other work to
+    /// serve. Returns true if interrupted.
+    pub fn wait_for_interrupt(&mut self, timeout: Duration) -> bool {
+        self.wake.sleep(timeout, || false) == Wake::Interrupted
+    }
+
+    /// A handle that interrupts this consumer's waits (from any thread).
+    pub fn waker(&self) -> Waker {
+        Waker(self.wake.clone())
     }
 
     /// Datagrams waiting in the ring.

@@ -11,6 +11,12 @@
 //! The same loop publishes: every datagram, recorded or not, malformed or not, goes into the
 //! iceoryx2 LIDAR service, one batch per drain burst (a batch is never held back waiting for
 //! more datagrams: that would add latency).
+//!
+//! Waiting is event-driven: with the ring empty the thread sleeps in
+//! [`PacketConsumer::pop_timeout`], woken by the receive thread's push (so a datagram at 1x is
+//! published as soon as it lands, and an idle thread costs nothing), or by a command or the
+//! shutdown ([`Waker::interrupt`] after each send). The sleep is bounded by [`IDLE_WAIT`],
+//! so the heartbeat the watchdog reads advances even when nothing arrives.
 
 use std::net::{Ipv4Addr, SocketAddrV4};
 use std::path::PathBuf;
@@ -26,10 +32,11 @@ use serde_json::json;
 
 use super::{pcap_tail, ActiveRun};
 use crate::ipc::LidarPublisher;
-use crate::lidar::{PacketConsumer, PacketSlot};
+use crate::lidar::{PacketConsumer, PacketSlot, Waker};
 
-/// Longest the thread waits for a datagram before looking at its commands again.
-const IDLE_WAIT: Duration = Duration::from_millis(50);
+/// Longest the thread sleeps without a datagram or a command: a lap of its loop (one
+/// heartbeat) takes at most this long plus the work of the lap.
+const IDLE_WAIT: Duration = Duration::from_millis(25);
 /// Datagrams handled between looks at the commands when the ring is busy.
 const BURST: usize = 1024;
 
@@ -74,6 +81,7 @@ enum Command {
 #[derive(Debug)]
 pub struct LidarWriter {
     commands: Sender<Command>,
+    waker: Waker,
     shutdown: Arc<AtomicBool>,
     heartbeat: Arc<AtomicU64>,
     handle: Option<JoinHandle<()>>,
@@ -91,6 +99,7 @@ impl LidarWriter {
         let (commands, rx) = crossbeam_channel::unbounded();
         let shutdown = Arc::new(AtomicBool::new(false));
         let heartbeat = Arc::new(AtomicU64::new(0));
+        let waker = consumer.waker();
         let dst_ip = if local.ip().is_unspecified() {
             Ipv4Addr::BROADCAST
         } else {
@@ -111,6 +120,7 @@ impl LidarWriter {
             .spawn(move || thread.run())?;
         Ok(LidarWriter {
             commands,
+            waker,
             shutdown,
             heartbeat,
             handle: Some(handle),
@@ -119,20 +129,28 @@ impl LidarWriter {
 
     /// Starts writing into `writer` (the run's lidar.pcap at `path`).
     pub fn start(&self, writer: PcapWriter, path: PathBuf, run: Arc<ActiveRun>) -> bool {
-        self.commands
-            .send(Command::Start { writer, path, run })
-            .is_ok()
+        self.command(Command::Start { writer, path, run })
     }
 
     /// Stops writing: flushes, syncs and closes the file; waits up to `timeout`.
     pub fn stop(&self, timeout: Duration) -> Option<LidarStopReport> {
         let (done, report) = crossbeam_channel::bounded(1);
-        self.commands.send(Command::Stop { done }).ok()?;
+        if !self.command(Command::Stop { done }) {
+            return None;
+        }
         report.recv_timeout(timeout).ok()
     }
 
+    /// Sends a command and interrupts the thread's wait for datagrams, so it is served now.
+    fn command(&self, command: Command) -> bool {
+        let sent = self.commands.send(command).is_ok();
+        self.waker.interrupt();
+        sent
+    }
+
     /// Laps of the thread's loop so far: it advances at least every 50 ms while the thread
-    /// is alive and not stuck (what the watchdog looks at).
+    /// is alive and not stuck (a lap sleeps at most [`IDLE_WAIT`], 25 ms; what the watchdog
+    /// looks at).
     pub fn heartbeat(&self) -> u64 {
         self.heartbeat.load(Ordering::Relaxed)
     }
@@ -146,6 +164,7 @@ impl LidarWriter {
 impl Drop for LidarWriter {
     fn drop(&mut self) {
         self.shutdown.store(true, Ordering::Release);
+        self.waker.interrupt();
         if let Some(handle) = self.handle.take() {
             if handle.join().is_err() {
                 log::error!("lidar writer thread panicked");
@@ -190,7 +209,8 @@ impl Thread {
                 return;
             }
             if !self.consumer.is_receiving() && self.consumer.is_empty() {
-                std::thread::sleep(IDLE_WAIT);
+                // Nothing more will come: wait for a command or the shutdown only.
+                self.consumer.wait_for_interrupt(IDLE_WAIT);
             }
             self.drain(BURST);
             self.sync_if_due();
@@ -224,7 +244,8 @@ impl Thread {
         }
     }
 
-    /// Takes up to `max` datagrams out of the ring (waiting up to [`IDLE_WAIT`] for the first).
+    /// Takes up to `max` datagrams out of the ring (sleeping up to [`IDLE_WAIT`] for the
+    /// first, woken by its push or by a command).
     fn drain(&mut self, max: usize) {
         let mut handled = 0;
         let wait = if max == usize::MAX {
