@@ -7,9 +7,14 @@
 //! the wake-up notify) on a service built like the daemon's, with and without a subscriber:
 //! what publishing adds to the LIDAR writer thread per drain burst.
 //!
-//! `cargo run --release -p acquire --example bench_ipc [-- FRAMES_PER_SIZE]` (default 40, at
-//! 20 frames/s: about 2 s per size). The LIDAR latency is measured end to end with real
-//! processes instead (BENCHMARKS.md: `truthcart ipc listen` next to `truthcart acquire`).
+//! Last, the LIDAR path at 1x: a sender thread sends 1206-byte packets at 3,472/s over
+//! loopback to the real receive path (`LidarReceiver`), the real writer thread
+//! (`LidarWriter`, not recording) publishes them, and a `LidarSubscriber` thread measures the
+//! kernel receive stamp -> subscriber receive latency, p50/p99.
+//!
+//! `cargo run --release -p acquire --example bench_ipc [-- FRAMES_PER_SIZE [LIDAR_SECONDS]]`
+//! (default 40 frames, at 20 frames/s: about 2 s per size; 10 s of LIDAR). The same LIDAR
+//! latency across real processes: `scripts/bench-daemon-cpu`.
 
 use std::time::{Duration, Instant};
 
@@ -17,7 +22,9 @@ use acquire::clock::monotonic_ns;
 use acquire::ipc::cleanup::StaleCleanup;
 use acquire::ipc::lidar_batch::record_len;
 use acquire::ipc::schema::{self, LidarBatchHeader, ServiceLayout};
-use acquire::ipc::{CameraSubscriber, IpcPublishers, Wake};
+use acquire::ipc::{CameraSubscriber, IpcPublishers, LidarSubscriber, Wake};
+use acquire::lidar::LidarReceiver;
+use acquire::recorder::lidar::LidarWriter;
 use config::IpcConfig;
 use hal::ladybug::Mode;
 use hal::source::CameraFrameMeta;
@@ -40,10 +47,15 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
         max_subscribers: 1,
         camera_buffer_frames: 4,
         max_frame_bytes: 16 * MIB as u64,
-        lidar_buffer_packets: 16,
+        lidar_buffer_packets: 1024,
         ..IpcConfig::default()
     };
-    let (_services, _lidar, mut camera) = IpcPublishers::create(&config, StaleCleanup::default())?;
+    let lidar_seconds: f64 = std::env::args()
+        .nth(2)
+        .map(|a| a.parse())
+        .transpose()?
+        .unwrap_or(10.0);
+    let (_services, lidar, mut camera) = IpcPublishers::create(&config, StaleCleanup::default())?;
     let mut subscriber = CameraSubscriber::open(&config)?;
 
     println!("| frame | arrival -> subscriber p50 | p99 | memcpy alone p50 | p99 |");
@@ -106,6 +118,84 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
         .map_err(|e| e.to_string())?;
     }
     lidar_publish_cost(&config)?;
+    lidar_latency_at_1x(&config, lidar, lidar_seconds)?;
+    Ok(())
+}
+
+/// Kernel receive stamp -> subscriber receive through the receive path, the writer thread and
+/// the iceoryx2 LIDAR service, at the HDL-64E's 3,472 packets/s.
+fn lidar_latency_at_1x(
+    config: &IpcConfig,
+    publisher: acquire::ipc::LidarPublisher,
+    seconds: f64,
+) -> Result<(), Box<dyn std::error::Error>> {
+    const RATE: f64 = 3472.2;
+    let lidar_config = config::LidarConfig {
+        bind_address: std::net::Ipv4Addr::LOCALHOST.into(),
+        port: 0,
+        receive_buffer_bytes: 8 << 20,
+        ..config::LidarConfig::default()
+    };
+    let (receiver, consumer) = LidarReceiver::start(&lidar_config)?;
+    let local = receiver.local_address();
+    let writer = LidarWriter::spawn(consumer, Duration::from_secs(1), local, Some(publisher))?;
+    let mut subscriber = LidarSubscriber::open(config)?;
+    let total = (RATE * seconds) as usize;
+    let sent_all = std::sync::Arc::new(std::sync::atomic::AtomicBool::new(false));
+    let listener_done = sent_all.clone();
+    let listener = std::thread::spawn(move || {
+        let mut latencies = Vec::with_capacity(total);
+        let until = Instant::now() + Duration::from_secs_f64(seconds + 10.0);
+        while latencies.len() < total && Instant::now() < until {
+            let finished = listener_done.load(std::sync::atomic::Ordering::Acquire);
+            let wake = subscriber.wait(Duration::from_millis(100));
+            if finished && !matches!(wake, Ok(Wake::Ready)) {
+                break;
+            }
+            if let Ok(Wake::Ready) = wake {
+                while let Ok(Some(())) = subscriber.receive(|_, batch| {
+                    let now = monotonic_ns();
+                    for packet in batch.packets() {
+                        latencies.push(now.saturating_sub(packet.t_host_ns()));
+                    }
+                }) {}
+            }
+        }
+        (latencies, subscriber.counts())
+    });
+    let socket = std::net::UdpSocket::bind((std::net::Ipv4Addr::LOCALHOST, 0))?;
+    socket.connect(local)?;
+    let packet = [0u8; 1206];
+    let start = Instant::now();
+    let mut sent = 0usize;
+    while sent < total {
+        let due = ((RATE * start.elapsed().as_secs_f64()) as usize).min(total);
+        while sent < due {
+            socket.send(&packet)?;
+            sent += 1;
+        }
+        std::thread::sleep(Duration::from_micros(100));
+    }
+    sent_all.store(true, std::sync::atomic::Ordering::Release);
+    let (mut latencies, counts) = listener.join().map_err(|_| "listener panicked")?;
+    drop(writer);
+    receiver.stop()?;
+    latencies.sort_unstable();
+    if latencies.is_empty() {
+        return Err("no LIDAR batch arrived".into());
+    }
+    println!();
+    println!("| LIDAR at 1x, kernel stamp -> subscriber | packets | p50 | p99 | max |");
+    println!("|---|---|---|---|---|");
+    println!(
+        "| {seconds:.0} s at {RATE:.0} pkt/s | {} of {total} ({} batches, {} dropped) | {:.1} us | {:.1} us | {:.1} us |",
+        latencies.len(),
+        counts.samples,
+        counts.dropped_items,
+        percentile(&latencies, 0.5),
+        percentile(&latencies, 0.99),
+        *latencies.last().unwrap_or(&0) as f64 * 1e-3,
+    );
     Ok(())
 }
 

@@ -20,6 +20,10 @@
 //! # Ok(()) }
 //! ```
 //!
+//! Waiting is event-driven: `wait` blocks in the event service's listener (`timed_wait`,
+//! woken by the publisher's notify after each send, a unix datagram in iceoryx2 0.10) with the
+//! caller's deadline; nothing sleeps and polls for samples.
+//!
 //! Every sample is read in place in shared memory and released when the closure returns.
 //! Losses show as gaps in the publisher's sequence numbers and are counted exactly
 //! ([`SubscriberCounts`]); a publisher that restarted (sequence back to 0) is counted too.

@@ -74,7 +74,9 @@ impl WakeWord {
     /// `ready` must read what the waking side writes before calling
     /// [`WakeWord::wake_if_sleeping`] (the ring's write index, the receiving flag).
     pub fn sleep(&self, timeout: Duration, ready: impl Fn() -> bool) -> Wake {
-        let deadline = Instant::now() + timeout;
+        // Read the clock only once a sleep is really needed (at 1x nearly every call sleeps,
+        // but under backlog none does).
+        let mut deadline: Option<Instant> = None;
         loop {
             if ready() {
                 return Wake::Ready;
@@ -94,6 +96,7 @@ impl WakeWord {
             }
             fence(Ordering::SeqCst);
             let now = Instant::now();
+            let deadline = *deadline.get_or_insert(now + timeout);
             if ready() || now >= deadline {
                 // Back to IDLE unless an interruption came meanwhile: that one stays for the
                 // next sleep (returning Ready/TimedOut now is as prompt).
