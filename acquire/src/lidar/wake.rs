@@ -90,8 +90,8 @@ impl WakeWord {
                     self.state.store(IDLE, Ordering::SeqCst);
                     return Wake::Interrupted;
                 }
-                // SLEEPING: left by a sleep that ended by its timeout as the word was read;
-                // it is this thread's own announcement, still valid.
+                // SLEEPING: only this thread announces, and every sleep ends by taking the
+                // word back to IDLE (or leaving an interruption): not reached, and harmless.
                 Err(_) => {}
             }
             fence(Ordering::SeqCst);
