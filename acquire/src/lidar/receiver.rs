@@ -348,19 +348,22 @@ impl ReceiveThread {
                 accepted += 1;
             }
             if accepted > 0 {
-                // SAFETY: the first `accepted` vacant slots were written above.
-                unsafe { self.ring.advance_write_index(accepted) };
                 counts.pushed += accepted as u64;
-                let occupied = self.ring.occupied_len() as u64;
+                let occupied = (self.ring.occupied_len() + accepted) as u64;
                 counts.ring_high_water = counts.ring_high_water.max(occupied);
             }
-            if counts.pushed != pushed_before {
-                // After the push is published (the write index store above), before the
-                // bookkeeping: a sleeping consumer starts as soon as possible.
-                self.wake.wake_if_sleeping();
-            }
+            // The counts go out before the datagrams they count: a consumer that has popped a
+            // datagram (an Acquire of the write index stored below) sees counters that
+            // include it (the consumer, woken at once, is otherwise ahead of them).
             self.check_clock(&mut next_clock_check_ns, &mut counts);
             self.stats.publish_receive(&counts);
+            if accepted > 0 {
+                // SAFETY: the first `accepted` vacant slots were written above.
+                unsafe { self.ring.advance_write_index(accepted) };
+            }
+            if counts.pushed != pushed_before {
+                self.wake.wake_if_sleeping();
+            }
         }
         self.stats.publish_receive(&counts);
     }
