@@ -5,6 +5,7 @@
 //! the small source traits ([`source`]) that the real drivers, the recording replays and the
 //! simulator all implement, so that nothing above the HAL can tell them apart.
 
+pub mod clock_model;
 pub mod dc1394;
 pub mod ladybug;
 pub mod pcap;
