@@ -11,8 +11,10 @@
 //!  signals (sigwait) ──flag──> supervisor: stop the run, flush, sync, exit 0
 //! ```
 //!
-//! The supervisor wakes at least every 100 ms: serves control requests, and once a second
-//! samples rates, checks free disk space against `recording.min_free_bytes`, closes a run a
+//! The supervisor wakes at least every 100 ms: serves control requests, publishes the clock
+//! models at once when the LIDAR writer or camera thread refitted one notably (and records a
+//! `clock_model` event if a run is recording), and once a second publishes the clock models
+//! and the status JSON (`<prefix>/clock/models`, `<prefix>/daemon/status`), samples rates, checks free disk space against `recording.min_free_bytes`, closes a run a
 //! writer thread gave up on (full disk), syncs the events log and, under a systemd watchdog,
 //! pings `WATCHDOG=1` only if the LIDAR writer thread made progress since the last ping (so a
 //! stuck writer gets the daemon restarted). SIGTERM and SIGINT are blocked in every thread
@@ -31,6 +33,7 @@ use std::time::{Duration, Instant};
 
 use config::Config;
 use crossbeam_channel::RecvTimeoutError;
+use hal::clock_model::ClockModel;
 use hal::pcap::{PcapWriter, PcapWriterOptions};
 use hal::record::frame_store::FrameStoreWriter;
 use hal::sim::run_dir::RunDir;
@@ -42,10 +45,12 @@ use crate::clock::{monotonic_ns, realtime_ns, ClockOffset};
 use crate::control::server::{error_reply, ControlServer, Envelope};
 use crate::control::{self, CameraStatus, LidarStatus, RecordingStatus, Status, STATUS_VERSION};
 use crate::ipc::cleanup::{self, StaleCleanup};
+use crate::ipc::clock_service::{notably_changed, SharedClockModel};
+use crate::ipc::status_service::STATUS_TOPIC;
 use crate::ipc::{shm, CameraPublisher, IpcError, IpcPublishers, LidarPublisher, ServiceLayout};
 use crate::lidar::{LidarReceiver, ReceiverOptions};
 use crate::notify;
-use crate::recorder::events::EventLog;
+use crate::recorder::events::{EventLog, CLOCK_EVENT_INTERVAL};
 use crate::recorder::lidar::LidarWriter;
 use crate::recorder::{self, ActiveRun, RunRecovery, EVENTS_FILE};
 
@@ -141,7 +146,10 @@ pub fn run(options: DaemonOptions) -> Result<(), DaemonError> {
         }
     };
     let services = match &ipc {
-        Ok(ipc) => format!("{} and {}", ipc.layout().lidar, ipc.layout().camera),
+        Ok(ipc) => {
+            let l = ipc.layout();
+            format!("{}, {}, {} and {}", l.lidar, l.camera, l.clock, l.status)
+        }
         Err(_) => "nothing (see above)".to_owned(),
     };
 
@@ -178,6 +186,7 @@ pub fn run(options: DaemonOptions) -> Result<(), DaemonError> {
     }
 
     let mut daemon = Supervisor {
+        clocks: Clocks::new(lidar_writer.clock().clone(), camera_stats.clock.clone()),
         options: options.clone(),
         receiver,
         lidar_writer,
@@ -208,6 +217,7 @@ pub fn run(options: DaemonOptions) -> Result<(), DaemonError> {
             Err(RecvTimeoutError::Timeout) => {}
             Err(RecvTimeoutError::Disconnected) => break,
         }
+        daemon.watch_clocks();
         if Instant::now() >= next_tick {
             next_tick = Instant::now() + Duration::from_secs(1);
             daemon.tick();
@@ -317,7 +327,54 @@ struct Watchdog {
     last_heartbeat: u64,
 }
 
+/// Which sensor a clock model is of.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+enum Sensor {
+    Lidar,
+    Camera,
+}
+
+impl Sensor {
+    const BOTH: [Sensor; 2] = [Sensor::Lidar, Sensor::Camera];
+
+    fn name(self) -> &'static str {
+        match self {
+            Sensor::Lidar => "lidar",
+            Sensor::Camera => "camera",
+        }
+    }
+}
+
+/// The sensor clock models as the supervisor follows them: where the threads store them,
+/// what was last published, and what was last recorded in the run's events.
+#[derive(Debug)]
+struct Clocks {
+    shared: [Arc<SharedClockModel>; 2],
+    seen_versions: [u64; 2],
+    published: [ClockModel; 2],
+    /// Per sensor, when and what was last logged in the current run.
+    logged: [Option<(Instant, ClockModel)>; 2],
+}
+
+impl Clocks {
+    fn new(lidar: Arc<SharedClockModel>, camera: Arc<SharedClockModel>) -> Clocks {
+        Clocks {
+            shared: [lidar, camera],
+            seen_versions: [0; 2],
+            published: [ClockModel::default(); 2],
+            logged: [None; 2],
+        }
+    }
+
+    /// The sensor's latest model, `None` before its first pair.
+    fn model(&self, sensor: Sensor) -> Option<ClockModel> {
+        let shared = &self.shared[sensor as usize];
+        (shared.version() > 0).then(|| shared.load())
+    }
+}
+
 struct Supervisor {
+    clocks: Clocks,
     options: DaemonOptions,
     receiver: LidarReceiver,
     lidar_writer: LidarWriter,
@@ -347,23 +404,95 @@ impl Supervisor {
                 Some(_) => self.stop("request"),
                 None => error_reply("not recording"),
             },
-            control::Request::Status => {
-                let status = serde_json::to_value(self.status()).and_then(|mut status| {
-                    status["ipc"] = match &self.ipc {
-                        Ok(ipc) => {
-                            let mut v = serde_json::to_value(ipc.status())?;
-                            v["state"] = "ok".into();
-                            v
-                        }
-                        Err(e) => json!({"state": "off", "error": e, "stale": self.stale}),
-                    };
-                    Ok(status)
-                });
-                match status {
-                    Ok(status) => json!({"ok": true, "status": status}),
-                    Err(e) => error_reply(format!("status: {e}")),
+            control::Request::Status => match self.status_json() {
+                Ok(status) => json!({"ok": true, "status": status}),
+                Err(e) => error_reply(format!("status: {e}")),
+            },
+        }
+    }
+
+    /// The STATUS document (see [`crate::control`]), with the `ipc` object.
+    fn status_json(&self) -> Result<Value, serde_json::Error> {
+        let mut status = serde_json::to_value(self.status())?;
+        status["ipc"] = match &self.ipc {
+            Ok(ipc) => {
+                let mut v = serde_json::to_value(ipc.status())?;
+                v["state"] = "ok".into();
+                v
+            }
+            Err(e) => json!({"state": "off", "error": e, "stale": self.stale}),
+        };
+        Ok(status)
+    }
+
+    /// After any refit: publishes both models at once if one moved notably since it was
+    /// last published, and records it in the run's events if it moved notably since it
+    /// was last recorded.
+    fn watch_clocks(&mut self) {
+        let versions = self.clocks.shared.each_ref().map(|s| s.version());
+        if versions == self.clocks.seen_versions {
+            return;
+        }
+        self.clocks.seen_versions = versions;
+        let mut publish = false;
+        for sensor in Sensor::BOTH {
+            let Some(model) = self.clocks.model(sensor) else {
+                continue;
+            };
+            publish |= notably_changed(&self.clocks.published[sensor as usize], &model);
+            let logged = self.clocks.logged[sensor as usize];
+            if logged.is_some_and(|(_, last)| notably_changed(&last, &model)) {
+                self.log_clock(sensor, model, "refit");
+            }
+        }
+        if publish {
+            self.publish_clocks();
+        }
+    }
+
+    /// Both models into `<prefix>/clock/models`.
+    fn publish_clocks(&mut self) {
+        let lidar = self.clocks.model(Sensor::Lidar).unwrap_or_default();
+        let camera = self.clocks.model(Sensor::Camera).unwrap_or_default();
+        if let Ok(ipc) = self.ipc.as_mut() {
+            ipc.clock().publish(&lidar, &camera);
+        }
+        self.clocks.published = [lidar, camera];
+    }
+
+    /// A `clock_model` event for `sensor` in the recording run, if there is one.
+    fn log_clock(&mut self, sensor: Sensor, model: ClockModel, reason: &str) {
+        let Some(run) = &self.run else { return };
+        let _ = run.events.log(
+            "clock_model",
+            json!({"sensor": sensor.name(), "reason": reason, "model": model}),
+        );
+        self.clocks.logged[sensor as usize] = Some((Instant::now(), model));
+    }
+
+    /// Once a second: the clock models and the status published, and each model recorded if
+    /// its last record is [`CLOCK_EVENT_INTERVAL`] old (or the run has none yet).
+    fn publish_daemon_state(&mut self) {
+        self.publish_clocks();
+        if self.run.is_some() {
+            for sensor in Sensor::BOTH {
+                let due = self.clocks.logged[sensor as usize]
+                    .is_none_or(|(at, _)| at.elapsed() >= CLOCK_EVENT_INTERVAL);
+                if let (true, Some(model)) = (due, self.clocks.model(sensor)) {
+                    self.log_clock(sensor, model, "periodic");
                 }
             }
+        }
+        if self.ipc.is_err() {
+            return;
+        }
+        match self.status_json().and_then(|v| serde_json::to_vec(&v)) {
+            Ok(bytes) => {
+                if let Ok(ipc) = self.ipc.as_mut() {
+                    ipc.status_publisher().publish(&bytes);
+                }
+            }
+            Err(e) => log::warn!("status for {}: {e}", STATUS_TOPIC),
         }
     }
 
@@ -400,6 +529,8 @@ impl Supervisor {
                 log::info!("recording to {}", dir.display());
                 let recovered = std::mem::take(&mut self.recovered);
                 self.run = Some(run);
+                // The new run's first models are recorded at the next tick.
+                self.clocks.logged = [None; 2];
                 json!({"ok": true, "run_dir": dir, "recovered": recovered})
             }
             Err(e) => {
@@ -508,6 +639,10 @@ impl Supervisor {
                 "error": failure,
                 "lidar_kernel_drops_total": self.receiver.stats().kernel_drops(),
                 "lidar_ring_drops_total": self.receiver.stats().ring_drops(),
+                "clock": {
+                    "lidar": self.clocks.model(Sensor::Lidar),
+                    "camera": self.clocks.model(Sensor::Camera),
+                },
             }),
         );
         if let Err(e) = run.events.sync() {
@@ -539,8 +674,10 @@ impl Supervisor {
         reply
     }
 
-    /// Once a second: rates, disk space, failed runs, events sync, watchdog.
+    /// Once a second: rates, clock models and status published, disk space, failed runs,
+    /// events sync, watchdog.
     fn tick(&mut self) {
+        self.publish_daemon_state();
         let now = Instant::now();
         let lidar_packets = self.receiver.stats().delivered();
         let camera_frames = self.camera_stats.frames.load(Ordering::Relaxed);
@@ -617,6 +754,7 @@ impl Supervisor {
             queued: s.queued,
             receive_buffer_granted_bytes: s.setup.receive_buffer_granted_bytes,
             last_packet_age_s,
+            clock: self.clocks.model(Sensor::Lidar),
         };
         let c = &self.camera_stats;
         let last_sequence = c.last_sequence.load(Ordering::Relaxed);
@@ -637,6 +775,7 @@ impl Supervisor {
             errors: c.errors.load(Ordering::Relaxed),
             last_sequence: (last_sequence != u64::MAX).then_some(last_sequence),
             error: c.last_error(),
+            clock: self.clocks.model(Sensor::Camera),
         };
         let config = &self.options.config;
         let disk = disk_space(&config.recording.directory);

@@ -8,16 +8,18 @@
 //! - [`recorder`]: run directories (lidar.pcap, the camera frame store, run.toml,
 //!   events.jsonl), written crash-safe, and their recovery after a crash.
 //! - [`control`]: the control socket's protocol (newline-delimited JSON), server and client.
-//! - [`ipc`]: zero-copy publishing over iceoryx2 (LIDAR packet batches, camera frames) and
-//!   the subscribers fusion uses.
+//! - [`ipc`]: zero-copy publishing over iceoryx2 (LIDAR packet batches, camera frames, the
+//!   sensor clock models, the daemon status) and the subscribers fusion uses.
 //! - [`daemon`]: `truthcart acquire`: all of it together, with signals and systemd
 //!   notifications ([`notify`]).
 //!
 //! Every stamp is on one host timeline, CLOCK_MONOTONIC nanoseconds ([`clock`]), except pcap
 //! record times, which are the kernel's CLOCK_REALTIME receive stamps (what pcap readers
-//! expect); the offset between the two is in each run's start event.
+//! expect); the offset between the two is in each run's start event. Each sensor's own clock
+//! is mapped onto it by a [`hal::clock_model`] fitted in the thread that receives the sensor,
+//! published and recorded.
 //!
-//! Not yet here (issue 5): the per-sensor clock models, `truthcart replay`.
+//! Not yet here (issue 5): `truthcart replay`.
 
 pub mod camera;
 pub mod clock;

@@ -166,7 +166,7 @@ impl ClockModel {
     /// Host ns of unwrapped sensor seconds `sensor_s`, undelayed (`None` without a line or
     /// off the host timeline).
     pub fn host_ns(&self, sensor_s: f64) -> Option<u64> {
-        if self.pairs == 0 || !(self.rate > 0.0) {
+        if self.pairs == 0 || !self.rate.is_finite() || self.rate <= 0.0 {
             return None;
         }
         let rel_ns = (self.offset_s + self.rate * (sensor_s - self.sensor_origin_s)) * 1e9;
@@ -179,7 +179,7 @@ impl ClockModel {
 
     /// Unwrapped sensor seconds of host ns `host_ns` (the inverse of [`ClockModel::host_ns`]).
     pub fn sensor_s(&self, host_ns: u64) -> Option<f64> {
-        if self.pairs == 0 || !(self.rate > 0.0) {
+        if self.pairs == 0 || !self.rate.is_finite() || self.rate <= 0.0 {
             return None;
         }
         let rel_s = (host_ns as i128 - self.host_origin_ns as i128) as f64 * 1e-9;
@@ -295,6 +295,15 @@ impl ClockTracker {
     /// Closed block minima held (at most `window_blocks`).
     pub fn blocks_held(&self) -> usize {
         self.len
+    }
+
+    /// Closes the open block and refits, so the model rests on every pair so far (the end
+    /// of a stream: pairs that would still have fallen into that block are then ignored).
+    pub fn flush(&mut self) {
+        if let Some(open) = self.open.take() {
+            self.push_block(open.best);
+            self.refit();
+        }
     }
 
     /// One pair: the sensor's stamp as it reads (seconds within its period) and the host's

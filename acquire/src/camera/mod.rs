@@ -27,12 +27,14 @@ use std::time::{Duration, Instant};
 
 use config::{CameraBackend, CameraConfig};
 use crossbeam_channel::{Receiver, Sender};
+use hal::clock_model::ClockModelConfig;
 use hal::ladybug::sequence::SequenceTracker;
 use hal::record::frame_store::{self, FrameStoreSource, FrameStoreWriter, RecordMeta};
 use hal::source::{CameraFrameMeta, CameraSource};
 use serde::{Deserialize, Serialize};
 use serde_json::json;
 
+use crate::ipc::clock_service::{ClockFeed, SharedClockModel};
 use crate::ipc::CameraPublisher;
 use crate::lidar::LidarStats;
 use crate::recorder::ActiveRun;
@@ -118,6 +120,8 @@ pub struct CameraStats {
     pub last_sequence: AtomicU64,
     /// Host time of the latest frame, ns (0 before the first).
     pub last_frame_host_ns: AtomicU64,
+    /// The cycle-time clock model the thread fits.
+    pub clock: Arc<SharedClockModel>,
     last_error: Mutex<Option<String>>,
 }
 
@@ -295,6 +299,7 @@ impl CameraThread {
                 };
                 let _ = opened_tx.send(Ok(()));
                 let mut thread = Thread {
+                    clock_feed: ClockFeed::new(ClockModelConfig::ladybug(), stats_t.clock.clone()),
                     buffer: vec![0u8; source.max_frame_len()],
                     source,
                     commands: rx,
@@ -391,6 +396,8 @@ struct Recording {
 }
 
 struct Thread {
+    /// The cycle-time clock model, fed with every frame that has a cycle-time stamp.
+    clock_feed: ClockFeed,
     source: Box<dyn FrameSource>,
     /// The one frame buffer, allocated at open for the source's longest frame.
     buffer: Vec<u8>,
@@ -476,6 +483,9 @@ impl Thread {
         stats
             .last_frame_host_ns
             .store(meta.t_host_ns, Ordering::Relaxed);
+        if let Some(cycle) = meta.cycle_time.filter(|c| c.is_valid()) {
+            self.clock_feed.observe(cycle.to_secs_f64(), meta.t_host_ns);
+        }
         let gap = meta.sequence.map_or(0, |s| {
             let previous = self.tracker.last();
             let gap = self.tracker.observe(s);

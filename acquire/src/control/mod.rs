@@ -55,7 +55,8 @@
 //!     "malformed": {"KIND": N, ...},   every hal::velodyne::MalformedKind, zeros included
 //!     "ring_slots": N, "ring_high_water": N, "queued": N,
 //!     "receive_buffer_granted_bytes": N,
-//!     "last_packet_age_s": F | null
+//!     "last_packet_age_s": F | null,
+//!     "clock": CLOCK | null            the sensor clock model (null before the first packet)
 //!   },
 //!   "camera": {
 //!     "backend": "dc1394" | "simulator" | "replay",
@@ -65,7 +66,9 @@
 //!     "dropped_frames": N,             frames missing in those gaps (or reported dropped)
 //!     "sequence_restarts": N, "truncated": N, "errors": N,
 //!     "last_sequence": N | null,
-//!     "error": "..." | null            why it is dead / the latest source error
+//!     "error": "..." | null,           why it is dead / the latest source error
+//!     "clock": CLOCK | null            the cycle-time clock model (null before the first
+//!                                      frame with a cycle-time stamp)
 //!   },
 //!   "recording": {
 //!     "state": "idle" | "recording" | "failed",   failed = the last run was stopped by an
@@ -84,6 +87,26 @@
 //!   }
 //! }
 //! ```
+//!
+//! `CLOCK` is a [`hal::clock_model::ClockModel`]: the sensor's own clock mapped onto the host
+//! timeline, `host_ns = host_origin_ns + (offset_s + rate * (sensor_s - sensor_origin_s)) *
+//! 1e9` for unwrapped sensor seconds `sensor_s` (LIDAR: the data packets' timestamp, µs past
+//! the hour, as seconds, unwrapped across the hour; camera: the IEEE-1394 cycle time,
+//! unwrapped across its 128 s):
+//!
+//! ```text
+//! {
+//!   "sensor_origin_s": F, "host_origin_ns": N, "offset_s": F, "rate": F,
+//!   "drift_ppm": F,                    (rate - 1) * 1e6 (a replay's speed shows here too)
+//!   "residual_rms_s": F, "residual_max_s": F,   least-delayed pairs above the line
+//!   "pairs": N,                        pairs since the last restart
+//!   "blocks": N, "rejected_blocks": N, block minima fitted / rejected as outliers
+//!   "outliers": N,                     pairs too far from the model, left out
+//!   "resets": N,                       model restarts (sensor clock steps or resets)
+//!   "refits": N, "valid": bool,        valid = enough blocks: use it
+//!   "fitted_host_ns": N                the latest pair when it was fitted
+//! }
+//! ```
 
 pub mod client;
 pub mod server;
@@ -91,6 +114,7 @@ pub mod server;
 use std::collections::BTreeMap;
 use std::path::{Path, PathBuf};
 
+use hal::clock_model::ClockModel;
 use serde::{Deserialize, Serialize};
 
 /// The socket's file name in the runtime directory.
@@ -190,6 +214,9 @@ pub struct LidarStatus {
     pub receive_buffer_granted_bytes: u64,
     /// Seconds since the latest datagram.
     pub last_packet_age_s: Option<f64>,
+    /// The sensor clock model, once there is a pair.
+    #[serde(default)]
+    pub clock: Option<ClockModel>,
 }
 
 /// The camera's part of [`Status`].
@@ -219,6 +246,9 @@ pub struct CameraStatus {
     pub last_sequence: Option<u64>,
     /// Why the camera is dead, or its latest error.
     pub error: Option<String>,
+    /// The cycle-time clock model, once there is a pair.
+    #[serde(default)]
+    pub clock: Option<ClockModel>,
 }
 
 /// The recorder's part of [`Status`].

@@ -7,21 +7,29 @@
 //!   per camera frame, an event after each; never waits on a subscriber, counts failures.
 //! - [`subscriber`]: the fusion side: [`LidarSubscriber`] and [`CameraSubscriber`], waits with
 //!   a deadline, borrowed views, drops counted from sequence gaps, publisher death noticed.
+//! - [`clock_service`]: `<prefix>/clock/models`, both sensors' clock models (fitted in the
+//!   LIDAR writer and camera threads, published by the supervisor), and its subscriber.
+//! - [`status_service`]: `<prefix>/daemon/status`, the status JSON once a second, and its
+//!   subscriber.
 //! - [`cleanup`]: removing what dead nodes (kill -9) left in `/dev/shm` and `/tmp/iceoryx2`.
 //! - [`shm`]: the `/dev/shm` room check against the worst case the services reserve.
 //! - [`termination`]: SIGTERM/SIGINT for subscriber processes (iceoryx2's handling is off).
 
 pub mod cleanup;
+pub mod clock_service;
 pub mod lidar_batch;
 pub mod publisher;
 pub mod schema;
 pub mod shm;
+pub mod status_service;
 pub mod subscriber;
 pub mod termination;
 
+pub use clock_service::{ClockModelsSample, ClockSubscriber, SharedClockModel};
 pub use lidar_batch::{BatchPacket, LidarBatch, LidarBatchError, LidarBatchWriter};
 pub use publisher::{CameraPublisher, IpcPublishers, IpcStats, IpcStatus, LidarPublisher};
 pub use schema::{CameraFrameHeader, LidarBatchHeader, ServiceLayout};
+pub use status_service::StatusSubscriber;
 pub use subscriber::{CameraSubscriber, LidarSubscriber, SubscriberCounts, Wake};
 
 /// Why a service, port or node could not be set up or used.

@@ -19,11 +19,13 @@ use iceoryx2::service::port_factory::{event, publish_subscribe};
 use serde::Serialize;
 
 use super::cleanup::StaleCleanup;
+use super::clock_service::ClockPublisher;
 use super::lidar_batch::{BatchPacketFields, LidarBatchWriter};
 use super::schema::{
     self, mode_code, CameraFrameHeader, IpcService, LidarBatchHeader, ServiceLayout,
     PUBLISHER_LOANED_SAMPLES, SUBSCRIBER_BORROWED_SAMPLES,
 };
+use super::status_service::StatusPublisher;
 use super::IpcError;
 use crate::clock::monotonic_ns;
 use crate::lidar::{PacketSlot, SLOT_PAYLOAD_CAPACITY};
@@ -54,7 +56,7 @@ pub struct IpcStats {
 /// The `ipc` object of the status JSON.
 #[derive(Debug, Clone, Serialize)]
 pub struct IpcStatus {
-    /// Service names, LIDAR then camera.
+    /// Service names: LIDAR, camera, clock models, daemon status.
     pub services: Vec<String>,
     /// Subscribers connected to the LIDAR service.
     pub lidar_subscribers: usize,
@@ -74,11 +76,19 @@ pub struct IpcStatus {
     pub reserved_shm_bytes: u64,
     /// What the start-up cleanup of dead nodes did.
     pub stale: StaleCleanup,
+    /// Clock-model samples sent.
+    pub clock_models_published: u64,
+    /// Status documents sent.
+    pub status_published: u64,
+    /// Status documents too large to publish.
+    pub status_oversize: u64,
 }
 
 /// The daemon's node and services; the publishers themselves go to their threads.
 pub struct IpcPublishers {
     // Declared before the node: ports and services go first.
+    clock: ClockPublisher,
+    status: StatusPublisher,
     lidar: PubSubService<LidarBatchHeader>,
     camera: PubSubService<CameraFrameHeader>,
     _node: Node<IpcService>,
@@ -135,6 +145,8 @@ impl IpcPublishers {
             .create()
             .map_err(|e| port_error(&layout.camera, "publisher", e))?;
         let camera_notifier = notifier(&node, &layout.camera, &layout)?;
+        let clock = ClockPublisher::create(&node, &layout.clock, layout.max_subscribers)?;
+        let status = StatusPublisher::create(&node, &layout.status, layout.max_subscribers)?;
 
         let lidar_port = LidarPublisher {
             publisher: lidar_publisher,
@@ -156,6 +168,8 @@ impl IpcPublishers {
         };
         Ok((
             IpcPublishers {
+                clock,
+                status,
                 lidar,
                 camera,
                 _node: node,
@@ -178,11 +192,26 @@ impl IpcPublishers {
         &self.layout
     }
 
+    /// The publisher of `<prefix>/clock/models` (the supervisor's).
+    pub fn clock(&mut self) -> &mut ClockPublisher {
+        &mut self.clock
+    }
+
+    /// The publisher of `<prefix>/daemon/status` (the supervisor's).
+    pub fn status_publisher(&mut self) -> &mut StatusPublisher {
+        &mut self.status
+    }
+
     /// The `ipc` object of the status JSON.
     pub fn status(&self) -> IpcStatus {
         let s = &self.stats;
         IpcStatus {
-            services: vec![self.layout.lidar.clone(), self.layout.camera.clone()],
+            services: vec![
+                self.layout.lidar.clone(),
+                self.layout.camera.clone(),
+                self.layout.clock.clone(),
+                self.layout.status.clone(),
+            ],
             lidar_subscribers: self.lidar.dynamic_config().number_of_subscribers(),
             camera_subscribers: self.camera.dynamic_config().number_of_subscribers(),
             lidar_batches_published: s.lidar_batches.load(Ordering::Relaxed),
@@ -192,6 +221,9 @@ impl IpcPublishers {
             oversize_frames: s.oversize_frames.load(Ordering::Relaxed),
             reserved_shm_bytes: self.layout.reserved_bytes(),
             stale: self.stale,
+            clock_models_published: self.clock.published(),
+            status_published: self.status.published(),
+            status_oversize: self.status.oversize,
         }
     }
 }

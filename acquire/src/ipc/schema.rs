@@ -7,6 +7,8 @@
 //! | `<prefix>/lidar/packets/ready` | event: notified after every batch    | -                 |
 //! | `<prefix>/camera/frames`       | publish-subscribe `[u8]`, [`CameraFrameHeader`] | the frame's bytes |
 //! | `<prefix>/camera/frames/ready` | event: notified after every frame    | -                 |
+//! | `<prefix>/clock/models`        | publish-subscribe [`ClockModelsSample`](super::ClockModelsSample), history 1 | both sensors' clock models, once a second and on notable refits |
+//! | `<prefix>/daemon/status`       | publish-subscribe `[u8]`, [`StatusHeader`](super::status_service::StatusHeader), history 1 | the status JSON (at most 64 KiB), once a second |
 //!
 //! Both publish-subscribe services keep no history and overflow safely: a subscriber that
 //! falls behind loses its oldest samples, the publisher never waits; the sequence numbers in
@@ -116,6 +118,10 @@ pub struct ServiceLayout {
     pub lidar: String,
     /// `<prefix>/camera/frames`.
     pub camera: String,
+    /// `<prefix>/clock/models`.
+    pub clock: String,
+    /// `<prefix>/daemon/status`.
+    pub status: String,
     /// Subscribers per service.
     pub max_subscribers: usize,
     /// Batches a LIDAR subscriber may hold unread (each at least one datagram, so at least
@@ -140,6 +146,8 @@ impl ServiceLayout {
         ServiceLayout {
             lidar: config.service(LIDAR_TOPIC),
             camera: config.service(CAMERA_TOPIC),
+            clock: config.service(super::clock_service::CLOCK_TOPIC),
+            status: config.service(super::status_service::STATUS_TOPIC),
             max_subscribers: config.max_subscribers as usize,
             lidar_buffer_batches: config.lidar_buffer_packets as usize,
             lidar_batch_packets: config.lidar_batch_packets as usize,
@@ -164,13 +172,15 @@ impl ServiceLayout {
         self.max_subscribers * (buffer + SUBSCRIBER_BORROWED_SAMPLES) + PUBLISHER_LOANED_SAMPLES
     }
 
-    /// Shared memory the two publishers reserve, bytes: the worst case `/dev/shm` must hold.
+    /// Shared memory the publishers reserve, bytes: the worst case `/dev/shm` must hold.
     pub fn reserved_bytes(&self) -> u64 {
+        let daemon = super::status_service::reserved_bytes(self.max_subscribers)
+            + super::clock_service::reserved_bytes(self.max_subscribers);
         let lidar = self.samples_per_publisher(self.lidar_buffer_batches) as u64
             * (self.max_batch_bytes() + std::mem::size_of::<LidarBatchHeader>() + 64) as u64;
         let camera = self.samples_per_publisher(self.camera_buffer_frames) as u64
             * (self.max_frame_bytes + std::mem::size_of::<CameraFrameHeader>() + 64) as u64;
-        lidar + camera
+        lidar + camera + daemon
     }
 }
 
@@ -216,6 +226,8 @@ mod tests {
         let layout = ServiceLayout::new(&config);
         assert_eq!(layout.lidar, "cart7/lidar/packets");
         assert_eq!(layout.camera, "cart7/camera/frames");
+        assert_eq!(layout.clock, "cart7/clock/models");
+        assert_eq!(layout.status, "cart7/daemon/status");
         assert_eq!(
             ServiceLayout::ready(&layout.lidar),
             "cart7/lidar/packets/ready"

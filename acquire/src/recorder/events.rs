@@ -4,7 +4,11 @@
 //! `t_host_ns` (the host timeline, CLOCK_MONOTONIC ns), then the kind's own fields. Kinds:
 //! `start`, `stop`, `recovered` (this run was repaired after a crash), `recovered_previous`
 //! (a crashed run found at start and repaired), `lidar_drops`, `camera_gap`, `camera_error`,
-//! `camera_dead`, `disk_full`, `disk_low`, `write_error`.
+//! `camera_dead`, `disk_full`, `disk_low`, `write_error`, `clock_model` (a sensor clock
+//! model: `sensor` "lidar" or "camera", `reason` "refit" when it moved notably or "periodic"
+//! at least every [`CLOCK_EVENT_INTERVAL`] while recording, `model` the
+//! [`hal::clock_model::ClockModel`]); the `stop` event carries the final models under
+//! `clock` (`lidar`, `camera`: a model or null).
 //!
 //! Each line is written with one `write` on a file opened for appending, so a crash leaves at
 //! most a torn last line ([`trim_torn_line`] removes it). Events are rare (a few per second at
@@ -18,6 +22,9 @@ use std::sync::Mutex;
 use serde_json::{Map, Value};
 
 use crate::clock::{monotonic_ns, realtime_ns};
+
+/// While recording, each sensor's clock model is logged at least this often.
+pub const CLOCK_EVENT_INTERVAL: std::time::Duration = std::time::Duration::from_secs(10);
 
 /// Disk space reserved for the log when it is opened (`fallocate` with `KEEP_SIZE`: blocks
 /// allocated past the end, the file's length unchanged), so that the `disk_full` and `stop`

@@ -20,11 +20,13 @@ use std::thread::JoinHandle;
 use std::time::{Duration, Instant};
 
 use crossbeam_channel::{Receiver, Sender};
+use hal::clock_model::ClockModelConfig;
 use hal::pcap::{PcapWriteError, PcapWriter};
 use serde::{Deserialize, Serialize};
 use serde_json::json;
 
 use super::{pcap_tail, ActiveRun};
+use crate::ipc::clock_service::{ClockFeed, SharedClockModel};
 use crate::ipc::LidarPublisher;
 use crate::lidar::{PacketConsumer, PacketSlot};
 
@@ -74,6 +76,7 @@ enum Command {
 #[derive(Debug)]
 pub struct LidarWriter {
     commands: Sender<Command>,
+    clock: Arc<SharedClockModel>,
     shutdown: Arc<AtomicBool>,
     heartbeat: Arc<AtomicU64>,
     handle: Option<JoinHandle<()>>,
@@ -96,7 +99,9 @@ impl LidarWriter {
         } else {
             *local.ip()
         };
+        let clock = Arc::new(SharedClockModel::default());
         let mut thread = Thread {
+            clock_feed: ClockFeed::new(ClockModelConfig::velodyne(), clock.clone()),
             consumer,
             commands: rx,
             shutdown: shutdown.clone(),
@@ -111,6 +116,7 @@ impl LidarWriter {
             .spawn(move || thread.run())?;
         Ok(LidarWriter {
             commands,
+            clock,
             shutdown,
             heartbeat,
             handle: Some(handle),
@@ -135,6 +141,11 @@ impl LidarWriter {
     /// is alive and not stuck (what the watchdog looks at).
     pub fn heartbeat(&self) -> u64 {
         self.heartbeat.load(Ordering::Relaxed)
+    }
+
+    /// The Velodyne clock model the thread fits (refitted about twice a second).
+    pub fn clock(&self) -> &Arc<SharedClockModel> {
+        &self.clock
     }
 
     /// True while the thread runs.
@@ -166,6 +177,8 @@ struct Recording {
 }
 
 struct Thread {
+    /// The sensor clock model, fed with every valid data packet.
+    clock_feed: ClockFeed,
     consumer: PacketConsumer,
     commands: Receiver<Command>,
     shutdown: Arc<AtomicBool>,
@@ -240,6 +253,10 @@ impl Thread {
             };
             let Some(packet) = packet else { break };
             handled += 1;
+            if let Ok(p) = packet.packet() {
+                let sensor_s = f64::from(p.timestamp_us()) * 1e-6;
+                self.clock_feed.observe(sensor_s, packet.slot().t_host_ns());
+            }
             if let Some(publisher) = self.publisher.as_mut() {
                 publisher.push(packet.slot(), packet.malformed().is_some());
             }

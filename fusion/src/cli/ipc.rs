@@ -1,6 +1,9 @@
 //! `truthcart ipc listen`: a subscriber to the daemon's LIDAR and camera services that counts
 //! what arrives and what was lost, checks the order, measures latency on the host timeline,
 //! and prints a JSON summary at exit (duration elapsed, publisher gone, or SIGTERM/SIGINT).
+//! It also follows the daemon's clock-model and status services (polled a few times a
+//! second: each carries one small sample a second) and reports the latest clock models and
+//! how many status documents arrived (and parsed).
 
 use std::fs::File;
 use std::io::{BufWriter, Write};
@@ -11,10 +14,14 @@ use std::sync::Arc;
 use std::time::{Duration, Instant};
 
 use acquire::clock::monotonic_ns;
-use acquire::ipc::{CameraSubscriber, IpcError, LidarSubscriber, SubscriberCounts, Wake};
+use acquire::ipc::{
+    CameraSubscriber, ClockSubscriber, IpcError, LidarSubscriber, StatusSubscriber,
+    SubscriberCounts, Wake,
+};
 use anyhow::Context;
 use clap::{Args, Subcommand};
 use config::IpcConfig;
+use hal::clock_model::ClockModel;
 use serde::Serialize;
 use serde_json::json;
 
@@ -263,6 +270,132 @@ fn listen_camera(mut sub: CameraSubscriber, control: &Control) -> Tally {
     tally
 }
 
+/// What the clock-model and status services delivered.
+#[derive(Debug, Default)]
+struct DaemonTally {
+    clock_service: Option<String>,
+    clock_samples: u64,
+    /// The latest (sequence, LIDAR model, camera model).
+    clock_latest: Option<(u64, ClockModel, ClockModel)>,
+    status_service: Option<String>,
+    status_samples: u64,
+    status_dropped: u64,
+    /// Status documents that were not JSON objects (should stay 0).
+    status_malformed: u64,
+    /// `lidar.packets` of the first and the latest status.
+    status_lidar_packets: Option<(u64, u64)>,
+    error: Option<String>,
+}
+
+/// How often the clock-model and status services are polled.
+const DAEMON_POLL: Duration = Duration::from_millis(100);
+
+/// Follows `<prefix>/clock/models` and `<prefix>/daemon/status` until the listening ends
+/// (a daemon without them is reported, not fatal).
+fn listen_daemon(ipc: &IpcConfig, control: &Control) -> DaemonTally {
+    let mut tally = DaemonTally::default();
+    let mut clock: Option<ClockSubscriber> = None;
+    let mut status: Option<StatusSubscriber> = None;
+    let mut last_status_sequence = None;
+    let mut last_open_try: Option<Instant> = None;
+    let mut poll = |clock: &mut Option<ClockSubscriber>,
+                    status: &mut Option<StatusSubscriber>,
+                    tally: &mut DaemonTally|
+     -> Result<(), IpcError> {
+        if let Some(sub) = clock.as_mut() {
+            if let Some(sample) = sub.receive_latest()? {
+                tally.clock_latest =
+                    Some((sample.sequence, sample.lidar.into(), sample.camera.into()));
+            }
+            tally.clock_samples = sub.samples;
+        }
+        if let Some(sub) = status.as_mut() {
+            if let Some((header, bytes)) = sub.receive_latest()? {
+                if last_status_sequence != Some(header.sequence) {
+                    last_status_sequence = Some(header.sequence);
+                    match serde_json::from_slice::<serde_json::Value>(bytes) {
+                        Ok(v) if v.is_object() => {
+                            if let Some(n) = v["lidar"]["packets"].as_u64() {
+                                let first = tally.status_lidar_packets.map_or(n, |(f, _)| f);
+                                tally.status_lidar_packets = Some((first, n));
+                            }
+                        }
+                        _ => tally.status_malformed += 1,
+                    }
+                }
+            }
+            tally.status_samples = sub.samples;
+            tally.status_dropped = sub.dropped;
+        }
+        Ok(())
+    };
+    loop {
+        let ended = control.ended().is_some();
+        if (clock.is_none() || status.is_none())
+            && last_open_try.is_none_or(|t| t.elapsed() >= Duration::from_secs(1))
+        {
+            last_open_try = Some(Instant::now());
+            let opened = (|| -> Result<(), IpcError> {
+                if clock.is_none() {
+                    clock = open_optional(ClockSubscriber::open(ipc))?;
+                }
+                if status.is_none() {
+                    status = open_optional(StatusSubscriber::open(ipc))?;
+                }
+                Ok(())
+            })();
+            if let Err(e) = opened {
+                tally.error = Some(e.to_string());
+                break;
+            }
+        }
+        if let Err(e) = poll(&mut clock, &mut status, &mut tally) {
+            tally.error = Some(e.to_string());
+            break;
+        }
+        if ended {
+            break;
+        }
+        std::thread::sleep(DAEMON_POLL);
+    }
+    tally.clock_service = clock.as_ref().map(|s| s.service().to_owned());
+    tally.status_service = status.as_ref().map(|s| s.service().to_owned());
+    tally
+}
+
+/// A subscriber, or `None` while its service does not exist.
+fn open_optional<S>(opened: Result<S, IpcError>) -> Result<Option<S>, IpcError> {
+    match opened {
+        Ok(s) => Ok(Some(s)),
+        Err(IpcError::NotFound(_)) => Ok(None),
+        Err(e) => Err(e),
+    }
+}
+
+fn daemon_summary(t: DaemonTally) -> (serde_json::Value, serde_json::Value) {
+    let (sequence, lidar, camera) = match t.clock_latest {
+        Some((s, l, c)) => (Some(s), Some(l), Some(c)),
+        None => (None, None, None),
+    };
+    let clock = json!({
+        "service": t.clock_service,
+        "samples": t.clock_samples,
+        "latest_sequence": sequence,
+        "lidar": lidar,
+        "camera": camera,
+        "error": t.error,
+    });
+    let status = json!({
+        "service": t.status_service,
+        "samples": t.status_samples,
+        "dropped_samples": t.status_dropped,
+        "malformed_samples": t.status_malformed,
+        "first_lidar_packets": t.status_lidar_packets.map(|(f, _)| f),
+        "latest_lidar_packets": t.status_lidar_packets.map(|(_, l)| l),
+    });
+    (clock, status)
+}
+
 fn summary(service: &str, t: Tally, lidar: bool) -> serde_json::Value {
     let mut v = json!({
         "service": service,
@@ -329,15 +462,18 @@ fn listen(args: ListenArgs) -> anyhow::Result<ExitCode> {
         slow: Duration::from_millis(args.slow_ms),
     };
     log::info!("listening on {lidar_service} and {camera_service}");
-    let (lidar, camera) = std::thread::scope(|scope| {
+    let (lidar, camera, daemon) = std::thread::scope(|scope| {
         let camera = scope.spawn(|| listen_camera(camera, &control));
+        let daemon = scope.spawn(|| listen_daemon(&ipc, &control));
         let lidar = listen_lidar(lidar, &control, out);
         // The camera loop ends by itself only with its publisher: once the LIDAR side has
         // ended, stop it too.
         control.lidar_ended.store(true, Ordering::Release);
-        (lidar, camera.join())
+        (lidar, camera.join(), daemon.join())
     });
     let camera = camera.map_err(|_| anyhow::anyhow!("the camera subscriber thread panicked"))?;
+    let daemon = daemon.map_err(|_| anyhow::anyhow!("the clock/status thread panicked"))?;
+    let (clock, status) = daemon_summary(daemon);
     let ended = lidar.ended;
     let failed = lidar.error.is_some() || camera.error.is_some();
     let report = json!({
@@ -346,6 +482,8 @@ fn listen(args: ListenArgs) -> anyhow::Result<ExitCode> {
         "slow_ms": args.slow_ms,
         "lidar": summary(&lidar_service, lidar, true),
         "camera": summary(&camera_service, camera, false),
+        "clock": clock,
+        "status": status,
     });
     if args.json {
         println!("{report}");

@@ -4,127 +4,63 @@
 //! milliseconds (a replayed frame the same); at walking speed 50 ms is 5 cm. The Ladybug's
 //! embedded IEEE-1394 cycle-time stamp is taken by the camera, on the bus clock, which the
 //! host adapter keeps locked to the host: host arrival = offset + rate * cycle time +
-//! delivery delay, with the delay never negative. So the rate comes from a least-squares line
-//! over all frames, and the offset from the *lower envelope* (the least-delayed frame), which
-//! one-sided delays cannot pull. Frames without a cycle-time stamp keep their host stamp.
+//! delivery delay, with the delay never negative. That is the model of
+//! [`hal::clock_model`] (the one the acquisition daemon publishes too): the cycle time
+//! unwrapped across its 128 s, the least-delayed frame of every second kept, a robust line
+//! through those, moved down to their lower envelope. Frames without a cycle-time stamp keep
+//! their host stamp.
 //!
-//! Acquisition does not yet publish per-sensor clock models (issue 5), so fusion fits this
-//! one itself from the frames it receives.
+//! Fusion fits it itself from the frames it receives (a replayed run has no daemon's model,
+//! and the fit is cheap); its window covers two hours, so the final tags of any run rest on
+//! every second of it.
 
-/// The cycle-time counter wraps every 128 s.
-const WRAP_S: f64 = 128.0;
+use hal::clock_model::{ClockModelConfig, ClockTracker};
 
-/// The model: host arrival seconds of an unwrapped cycle time.
-#[derive(Debug, Clone, Default)]
+/// Sensor time the fit spans, seconds: longer than any run.
+const WINDOW_S: f64 = 2.0 * 3600.0;
+
+/// The model: host arrival of an unwrapped cycle time.
+#[derive(Debug, Clone)]
 pub struct CameraClock {
-    last_raw_s: Option<f64>,
-    turns: f64,
-    origin: Option<(f64, f64)>,
-    n: f64,
-    sx: f64,
-    sy: f64,
-    sxx: f64,
-    sxy: f64,
-    /// (cycle, host) pairs relative to the origin, for the lower envelope.
-    pairs: Vec<(f64, f64)>,
-    /// The fitted (offset, rate), relative to the origin: refitted on a schedule (see
-    /// [`CameraClock::observe`]), so asking for a frame's arrival is O(1), not a pass over
-    /// every frame so far (which an hour-long run would make quadratic).
-    model: Option<(f64, f64)>,
+    tracker: ClockTracker,
 }
 
-/// Every this many frames the model is refitted (and at every frame before that many).
-const REFIT_EVERY: usize = 64;
+impl Default for CameraClock {
+    fn default() -> Self {
+        CameraClock {
+            tracker: ClockTracker::new(ClockModelConfig::ladybug().with_window_s(WINDOW_S)),
+        }
+    }
+}
 
 impl CameraClock {
     /// Adds a frame's cycle time (seconds within the 128 s cycle) and host stamp; returns the
-    /// unwrapped cycle time, seconds.
+    /// unwrapped cycle time, seconds (the stamp itself if it is not a number).
     pub fn observe(&mut self, cycle_s: f64, host_ns: u64) -> f64 {
-        if let Some(last) = self.last_raw_s {
-            if cycle_s + WRAP_S / 2.0 < last {
-                self.turns += 1.0;
-            }
-        }
-        self.last_raw_s = Some(cycle_s);
-        let x = cycle_s + self.turns * WRAP_S;
-        let host_s = host_ns as f64 * 1e-9;
-        let (x0, y0) = *self.origin.get_or_insert((x, host_s));
-        let (dx, dy) = (x - x0, host_s - y0);
-        self.n += 1.0;
-        self.sx += dx;
-        self.sy += dy;
-        self.sxx += dx * dx;
-        self.sxy += dx * dy;
-        self.pairs.push((dx, dy));
-        if self.pairs.len() <= REFIT_EVERY || self.pairs.len().is_multiple_of(REFIT_EVERY) {
-            self.refit();
-        }
-        x
+        self.tracker
+            .observe(cycle_s, host_ns)
+            .map_or(cycle_s, |o| o.sensor_s)
     }
 
-    /// Fits the model to every frame so far (the end of a run calls it once more, so the
-    /// final tags use all frames).
+    /// Fits the model to every frame so far (the end of a run calls it once, so the final
+    /// tags use all frames).
     pub fn refit(&mut self) {
-        self.model = self.origin.map(|_| self.fit());
-    }
-
-    /// Host seconds per cycle-time second (1 on the cart, 1/speed in a replay).
-    fn rate(&self) -> f64 {
-        let vx = self.sxx - self.sx * self.sx / self.n;
-        if self.n < 2.0 || vx <= 1e-6 {
-            return 1.0;
-        }
-        (self.sxy - self.sx * self.sy / self.n) / vx
+        self.tracker.flush();
     }
 
     /// The undelayed host arrival time (ns) of a frame with unwrapped cycle time `x`, by the
     /// model as last fitted.
     pub fn arrival_ns(&self, x: f64) -> Option<u64> {
-        let (x0, y0) = self.origin?;
-        let (a, b) = self.model?;
-        let host_s = y0 + a + b * (x - x0);
-        (host_s.is_finite() && host_s > 0.0).then(|| (host_s * 1e9).round() as u64)
-    }
-
-    /// (offset, rate). Pass 1: the line through everything, moved down to the lower
-    /// envelope. Pass 2: the line through the frames within INLIER_S of that envelope only
-    /// (late frames would tilt it), moved down to their envelope.
-    fn fit(&self) -> (f64, f64) {
-        let b0 = self.rate();
-        let a0 = self.envelope(b0, |_| true);
-        let inlier = |(dx, dy): &(f64, f64)| dy - b0 * dx - a0 < INLIER_S;
-        let (mut n, mut sx, mut sy, mut sxx, mut sxy) = (0.0, 0.0, 0.0, 0.0, 0.0);
-        for p in self.pairs.iter().filter(|p| inlier(p)) {
-            n += 1.0;
-            sx += p.0;
-            sy += p.1;
-            sxx += p.0 * p.0;
-            sxy += p.0 * p.1;
-        }
-        let vx = sxx - sx * sx / n;
-        let b = if n >= 2.0 && vx > 1e-6 {
-            (sxy - sx * sy / n) / vx
-        } else {
-            b0
-        };
-        (self.envelope(b, inlier), b)
-    }
-
-    fn envelope(&self, b: f64, keep: impl Fn(&(f64, f64)) -> bool) -> f64 {
-        self.pairs
-            .iter()
-            .filter(|p| keep(p))
-            .map(|(dx, dy)| dy - b * dx)
-            .fold(f64::INFINITY, f64::min)
+        self.tracker.model().host_ns(x).filter(|&ns| ns > 0)
     }
 }
-
-/// Frames delivered within this of the envelope count as undelayed (scheduling jitter).
-const INLIER_S: f64 = 0.002;
 
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    /// The cycle-time period, seconds.
+    const WRAP_S: f64 = hal::clock_model::LADYBUG_WRAP_S;
 
     #[test]
     fn late_stamps_do_not_move_the_model_and_the_wrap_is_unwrapped() {

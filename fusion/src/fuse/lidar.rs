@@ -5,7 +5,10 @@
 //! the host's: odometry needs the sensor's firing times anyway (deskew), and a replay at N
 //! times real time compresses host time but not sensor time. Host stamps (kernel receive
 //! times) are fitted onto it online, which is how camera frames, stamped by the host on
-//! arrival, find their place on the LIDAR timeline (`LidarFront::sensor_us`).
+//! arrival, find their place on the LIDAR timeline (`LidarFront::sensor_us`). The fit is
+//! [`hal::clock_model`]'s (the acquisition daemon's model too): the least-delayed datagram
+//! of every half second, a robust line through those moved down to their lower envelope,
+//! over a two-hour window.
 
 use hal::velodyne::packet::{MalformedCounts, Packet};
 use hal::velodyne::{
@@ -13,8 +16,26 @@ use hal::velodyne::{
     BLOCKS_PER_PACKET, RETURNS_PER_BLOCK,
 };
 
-use crate::odometry::replay::{ClockFit, ClockFitter, MIN_SCAN_POINTS};
+use hal::clock_model::{ClockModel, ClockModelConfig, ClockTracker};
+
+use crate::odometry::replay::{ClockFit, MIN_SCAN_POINTS};
 use crate::odometry::{points_from_scan, scan_end_us, Odometry, OdometryConfig, ScanOdometry};
+
+/// Sensor time the clock fit spans, seconds: longer than any run.
+const WINDOW_S: f64 = 2.0 * 3600.0;
+
+/// The clock model as the line fusion works with (sensor microseconds to host seconds).
+fn clock_fit(model: &ClockModel) -> ClockFit {
+    if model.pairs == 0 {
+        return ClockFit::default();
+    }
+    ClockFit {
+        host_origin_s: model.host_origin_ns as f64 * 1e-9 + model.offset_s,
+        sensor_origin_us: model.sensor_origin_s * 1e6,
+        rate: model.rate,
+        residual_rms_s: model.residual_rms_s,
+    }
+}
 
 /// A scan's odometry on the LIDAR timeline.
 #[derive(Debug, Clone, Copy)]
@@ -34,7 +55,7 @@ pub struct LidarFront {
     assembler: ScanAssembler,
     odometry: Odometry,
     unwrapper: SensorClockUnwrapper,
-    fitter: ClockFitter,
+    tracker: ClockTracker,
     fit: ClockFit,
     last_firing_us: f64,
     /// Data packets handed in.
@@ -58,7 +79,7 @@ impl LidarFront {
             assembler: ScanAssembler::new(model, calibration, ScanConfig::default())?,
             odometry: Odometry::new(config),
             unwrapper: SensorClockUnwrapper::new(),
-            fitter: ClockFitter::default(),
+            tracker: ClockTracker::new(ClockModelConfig::velodyne().with_window_s(WINDOW_S)),
             fit: ClockFit::default(),
             last_firing_us: model.firing_offset_us(BLOCKS_PER_PACKET - 1, RETURNS_PER_BLOCK - 1),
             packets: 0,
@@ -80,9 +101,9 @@ impl LidarFront {
                     .unwrap_us(Packet::new_unchecked(payload).timestamp_us())
                     as f64;
                 // The host stamps a datagram when its last firing has been sent.
-                self.fitter.add(t_us + self.last_firing_us, t_host_ns);
-                if self.fitter.len() % 64 == 1 {
-                    self.fit = self.fitter.fit();
+                let sensor_s = (t_us + self.last_firing_us) * 1e-6;
+                if self.tracker.observe_unwrapped(sensor_s, t_host_ns).refitted {
+                    self.fit = clock_fit(&self.tracker.model());
                 }
                 self.last_packet_us = Some(t_us);
                 scan.and_then(|s| self.register(s))
@@ -100,7 +121,8 @@ impl LidarFront {
         while let Some(scan) = self.assembler.finish() {
             out.extend(self.register(scan));
         }
-        self.fit = self.fitter.fit();
+        self.tracker.flush();
+        self.fit = clock_fit(&self.tracker.model());
         out
     }
 
@@ -112,7 +134,7 @@ impl LidarFront {
     /// Host time `t_host_ns` on the LIDAR timeline, unwrapped sensor microseconds (`None`
     /// before the first packet).
     pub fn sensor_us(&self, t_host_ns: u64) -> Option<f64> {
-        if self.fitter.is_empty() {
+        if self.tracker.model().pairs == 0 {
             return None;
         }
         Some(self.fit.sensor_us(t_host_ns as f64 * 1e-9))
