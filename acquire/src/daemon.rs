@@ -14,7 +14,8 @@
 //! The supervisor wakes at least every 100 ms: serves control requests, publishes the clock
 //! models at once when the LIDAR writer or camera thread refitted one notably (and records a
 //! `clock_model` event if a run is recording), and once a second publishes the clock models
-//! and the status JSON (`<prefix>/clock/models`, `<prefix>/daemon/status`), samples rates, checks free disk space against `recording.min_free_bytes`, closes a run a
+//! and the status JSON (`<prefix>/clock/models`, `<prefix>/daemon/status`), samples rates,
+//! checks free disk space against `recording.min_free_bytes`, closes a run a
 //! writer thread gave up on (full disk), syncs the events log and, under a systemd watchdog,
 //! pings `WATCHDOG=1` only if the LIDAR writer thread made progress since the last ping (so a
 //! stuck writer gets the daemon restarted). SIGTERM and SIGINT are blocked in every thread

@@ -817,6 +817,27 @@ mod tests {
     }
 
     #[test]
+    fn a_silence_longer_than_half_the_wrap_is_unwrapped_by_the_host_clock() {
+        let mut tracker = ClockTracker::new(ClockModelConfig::ladybug());
+        let mut last = 0.0;
+        // 30 s of frames, 100 s without any (the nearest turn would be off by 128 s), 30 s.
+        for k in (0..(160 * 15)).filter(|k| !(450..1950).contains(k)) {
+            let elapsed = k as f64 / 15.0;
+            let o = tracker
+                .observe(
+                    (5.0 + elapsed) % LADYBUG_WRAP_S,
+                    LIDAR.undelayed_ns(elapsed),
+                )
+                .expect("finite");
+            last = o.sensor_s;
+        }
+        let m = tracker.model();
+        assert_eq!((m.resets, m.outliers), (0, 0), "{m:?}");
+        assert!((last - (5.0 + 2399.0 / 15.0)).abs() < 1e-6, "{last}");
+        assert!((m.drift_ppm - 40.0).abs() < 1.0, "{m:?}");
+    }
+
+    #[test]
     fn memory_stays_bounded() {
         let config = ClockModelConfig::velodyne().with_window_s(25.0);
         let mut tracker = ClockTracker::new(config);
