@@ -26,11 +26,13 @@ use std::thread::JoinHandle;
 use std::time::{Duration, Instant};
 
 use crossbeam_channel::{Receiver, Sender};
+use hal::clock_model::ClockModelConfig;
 use hal::pcap::{PcapWriteError, PcapWriter};
 use serde::{Deserialize, Serialize};
 use serde_json::json;
 
 use super::{pcap_tail, ActiveRun};
+use crate::ipc::clock_service::{ClockFeed, SharedClockModel};
 use crate::ipc::LidarPublisher;
 use crate::lidar::{PacketConsumer, PacketSlot, Waker};
 
@@ -82,6 +84,7 @@ enum Command {
 pub struct LidarWriter {
     commands: Sender<Command>,
     waker: Waker,
+    clock: Arc<SharedClockModel>,
     shutdown: Arc<AtomicBool>,
     heartbeat: Arc<AtomicU64>,
     handle: Option<JoinHandle<()>>,
@@ -105,7 +108,9 @@ impl LidarWriter {
         } else {
             *local.ip()
         };
+        let clock = Arc::new(SharedClockModel::default());
         let mut thread = Thread {
+            clock_feed: ClockFeed::new(ClockModelConfig::velodyne(), clock.clone()),
             consumer,
             commands: rx,
             shutdown: shutdown.clone(),
@@ -121,6 +126,7 @@ impl LidarWriter {
         Ok(LidarWriter {
             commands,
             waker,
+            clock,
             shutdown,
             heartbeat,
             handle: Some(handle),
@@ -155,6 +161,11 @@ impl LidarWriter {
         self.heartbeat.load(Ordering::Relaxed)
     }
 
+    /// The Velodyne clock model the thread fits (refitted about twice a second).
+    pub fn clock(&self) -> &Arc<SharedClockModel> {
+        &self.clock
+    }
+
     /// True while the thread runs.
     pub fn is_alive(&self) -> bool {
         self.handle.as_ref().is_some_and(|h| !h.is_finished())
@@ -185,6 +196,8 @@ struct Recording {
 }
 
 struct Thread {
+    /// The sensor clock model, fed with every valid data packet.
+    clock_feed: ClockFeed,
     consumer: PacketConsumer,
     commands: Receiver<Command>,
     shutdown: Arc<AtomicBool>,
@@ -261,6 +274,10 @@ impl Thread {
             };
             let Some(packet) = packet else { break };
             handled += 1;
+            if let Ok(p) = packet.packet() {
+                let sensor_s = f64::from(p.timestamp_us()) * 1e-6;
+                self.clock_feed.observe(sensor_s, packet.slot().t_host_ns());
+            }
             if let Some(publisher) = self.publisher.as_mut() {
                 publisher.push(packet.slot(), packet.malformed().is_some());
             }
