@@ -63,6 +63,8 @@ pub struct DaemonOptions {
     pub config_path: PathBuf,
     /// The control socket's path.
     pub socket_path: PathBuf,
+    /// Set by the embedding program (`truthcart replay`) to end the daemon as SIGTERM does.
+    pub stop: Option<Arc<AtomicBool>>,
 }
 
 /// Why the daemon could not start.
@@ -199,7 +201,8 @@ pub fn run(options: DaemonOptions) -> Result<(), DaemonError> {
         }),
     };
     let mut next_tick = Instant::now();
-    while !shutdown.load(Ordering::Acquire) {
+    let stop = options.stop.clone().unwrap_or_default();
+    while !shutdown.load(Ordering::Acquire) && !stop.load(Ordering::Acquire) {
         match inbox.recv_timeout(Duration::from_millis(100)) {
             Ok(envelope) => {
                 let reply = daemon.handle(envelope.request);

@@ -12,12 +12,13 @@
 //!   the subscribers fusion uses.
 //! - [`daemon`]: `truthcart acquire`: all of it together, with signals and systemd
 //!   notifications ([`notify`]).
+//! - [`replay`]: `truthcart replay`: a recorded run streamed back through the daemon.
 //!
 //! Every stamp is on one host timeline, CLOCK_MONOTONIC nanoseconds ([`clock`]), except pcap
 //! record times, which are the kernel's CLOCK_REALTIME receive stamps (what pcap readers
 //! expect); the offset between the two is in each run's start event.
 //!
-//! Not yet here (issue 5): the per-sensor clock models, `truthcart replay`.
+//! Not yet here (issue 5): the per-sensor clock models.
 
 pub mod camera;
 pub mod clock;
@@ -27,3 +28,4 @@ pub mod ipc;
 pub mod lidar;
 pub mod notify;
 pub mod recorder;
+pub mod replay;

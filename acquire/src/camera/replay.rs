@@ -87,8 +87,12 @@ impl ReplayCamera {
 /// The host stamp of the first Velodyne data record of a capture.
 fn first_lidar_ns(pcap: &Path) -> Result<u64, String> {
     let file = PcapFile::open(pcap).map_err(|e| format!("replay anchor: {e}"))?;
+    // The port a replay sends (a run recorded on another port than 2368 holds that port).
+    let port = crate::replay::lidar_data_port(&file)
+        .map_err(|e| format!("replay anchor: {e}"))?
+        .unwrap_or(VELODYNE_DATA_PORT);
     let mut datagrams = file
-        .datagrams(Some(VELODYNE_DATA_PORT))
+        .datagrams(Some(port))
         .map_err(|e| format!("replay anchor: {e}"))?;
     datagrams
         .next()

@@ -64,6 +64,7 @@ enum Command {
         writer: PcapWriter,
         path: PathBuf,
         run: Arc<ActiveRun>,
+        started: Sender<()>,
     },
     Stop {
         done: Sender<LidarStopReport>,
@@ -117,11 +118,14 @@ impl LidarWriter {
         })
     }
 
-    /// Starts writing into `writer` (the run's lidar.pcap at `path`).
+    /// Starts writing into `writer` (the run's lidar.pcap at `path`); returns once the thread
+    /// writes, so every datagram taken in after a `start` reply belongs to the run.
     pub fn start(&self, writer: PcapWriter, path: PathBuf, run: Arc<ActiveRun>) -> bool {
+        let (started, ack) = crossbeam_channel::bounded(1);
         self.commands
-            .send(Command::Start { writer, path, run })
+            .send(Command::Start { writer, path, run, started })
             .is_ok()
+            && ack.recv_timeout(Duration::from_secs(20)).is_ok()
     }
 
     /// Stops writing: flushes, syncs and closes the file; waits up to `timeout`.
@@ -199,7 +203,12 @@ impl Thread {
 
     fn command(&mut self, command: Command) {
         match command {
-            Command::Start { writer, path, run } => {
+            Command::Start {
+                writer,
+                path,
+                run,
+                started,
+            } => {
                 if let Some(old) = self.recording.take() {
                     log::error!("lidar writer: start while recording; closing the old run");
                     self.close(old);
@@ -214,6 +223,7 @@ impl Thread {
                     pending_ring_drops: 0,
                     pending_kernel_drops: 0,
                 });
+                let _ = started.send(());
             }
             Command::Stop { done } => {
                 // Datagrams received before the stop belong to the run.

@@ -39,6 +39,7 @@ pub fn run(args: AcquireArgs) -> anyhow::Result<ExitCode> {
         config,
         config_path: std::path::absolute(&args.config).unwrap_or(args.config),
         socket_path,
+        stop: None,
     })
     .context("truthcart acquire")?;
     Ok(ExitCode::SUCCESS)

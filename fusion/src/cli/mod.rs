@@ -12,6 +12,7 @@ pub mod ipc;
 pub mod lidar;
 pub mod markers;
 pub mod odometry;
+pub mod replay;
 pub mod sim;
 pub mod solve;
 
@@ -31,6 +32,8 @@ pub struct Cli {
 pub enum Command {
     /// The on-cart acquisition daemon (foreground; what systemd starts).
     Acquire(acquire::AcquireArgs),
+    /// Stream a recorded run back through the acquisition daemon, with its original pacing.
+    Replay(replay::ReplayArgs),
     /// Repair a run directory left by a crash (torn pcap tail, frame store, events log).
     Recover(acquire::RecoverArgs),
     /// Begin a recording run in the running daemon.
@@ -101,6 +104,7 @@ pub fn run(cli: Cli) -> anyhow::Result<ExitCode> {
     match cli.command {
         Command::Acquire(args) => acquire::run(args),
         Command::Recover(args) => acquire::recover(args),
+        Command::Replay(args) => replay::run(args),
         Command::Start(args) => control::run(::acquire::control::Request::Start, args),
         Command::Stop(args) => control::run(::acquire::control::Request::Stop, args),
         Command::Status(args) => control::run(::acquire::control::Request::Status, args),
