@@ -215,7 +215,10 @@ fn a_recorded_run_is_rerecorded_byte_for_byte_at_the_new_pace() {
     let frames_after = frames(&rerecorded);
     let sequences = |f: &[(Option<u32>, Vec<u8>)]| f.iter().map(|f| f.0).collect::<Vec<_>>();
     assert_eq!(sequences(&frames_after), sequences(&frames_before));
-    assert!(frames_after == frames_before, "the re-recorded frames differ");
+    assert!(
+        frames_after == frames_before,
+        "the re-recorded frames differ"
+    );
 
     // Pacing: at 2x, every packet arrives after half the original time since the first,
     // within 20 % of the whole run's duration.
@@ -243,7 +246,14 @@ fn a_subscriber_sees_every_packet_and_frame_of_a_replayed_simulated_run() {
     let (config, _) = cart(dir.path(), "listen", "");
     let lidar_out = dir.path().join("lidar.bin");
     let listener = Command::new(truthcart_bin())
-        .args(["ipc", "listen", "--json", "--open-timeout", "60", "--config"])
+        .args([
+            "ipc",
+            "listen",
+            "--json",
+            "--open-timeout",
+            "60",
+            "--config",
+        ])
         .arg(&config)
         .arg("--lidar-out")
         .arg(&lidar_out)

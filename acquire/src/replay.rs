@@ -51,6 +51,8 @@ const REQUEST_TIMEOUT: Duration = Duration::from_secs(60);
 const DRAIN_QUIET: Duration = Duration::from_secs(2);
 /// Slack on top of the camera's recorded tail (its frames after the last LIDAR packet).
 const CAMERA_END_SLACK: Duration = Duration::from_secs(15);
+/// How often the daemon's status is sampled while the LIDAR stream runs.
+const MONITOR_INTERVAL: Duration = Duration::from_millis(250);
 /// How often the driver polls the daemon's status.
 const POLL: Duration = Duration::from_millis(50);
 
@@ -194,12 +196,11 @@ impl RecordedRun {
         }
         let camera_dir = layout.camera_dir();
         let camera = if camera_dir.exists() {
-            let store = FrameStore::open(&camera_dir).map_err(|source| {
-                ReplayError::BadFrameStore {
+            let store =
+                FrameStore::open(&camera_dir).map_err(|source| ReplayError::BadFrameStore {
                     dir: camera_dir.clone(),
                     source,
-                }
-            })?;
+                })?;
             let n = store.len();
             let at = |i: usize| store.meta(i).map_or(0, |m| m.t_host_ns);
             Some(RecordedCamera {
@@ -496,15 +497,20 @@ impl Driver {
     fn wait_subscribers(&self) -> Result<(), ReplayError> {
         let n = u64::from(self.wait_subscribers);
         let deadline = Instant::now() + SUBSCRIBERS_TIMEOUT;
-        while n > 0 {
+        if n == 0 {
+            return Ok(());
+        }
+        loop {
             if self.gone() {
-                return Err(ReplayError::Control("ended while waiting for subscribers".into()));
+                return Err(ReplayError::Control(
+                    "ended while waiting for subscribers".into(),
+                ));
             }
             let reply = client::request(&self.socket, Request::Status, REQUEST_TIMEOUT).ok();
             let ipc = reply.as_ref().map(|r| &r["status"]["ipc"]);
             let on = |k: &str| ipc.and_then(|i| i[k].as_u64()).unwrap_or(0);
             if on("lidar_subscribers") >= n && on("camera_subscribers") >= n {
-                break;
+                return Ok(());
             }
             if Instant::now() > deadline {
                 return Err(ReplayError::Control(format!(
@@ -516,7 +522,6 @@ impl Driver {
             }
             std::thread::sleep(POLL);
         }
-        Ok(())
     }
 
     fn request(&self, request: Request) -> Result<serde_json::Value, ReplayError> {
@@ -569,18 +574,32 @@ impl Driver {
             self.speed
         );
         let started = Instant::now();
-        let stream = stream_lidar(
-            &mut source,
-            &StreamConfig {
-                destination,
-                speed: Some(self.speed),
-                max_packets: None,
-            },
-        )?;
-        let mut last = self.drain(&before, &stream);
-        if let Some(s) = self.camera_end() {
-            last = Some(s);
-        }
+        let streaming = AtomicBool::new(true);
+        // The daemon's counters are followed during the stream, so that a replay ended by
+        // SIGTERM still reports what the daemon had taken in.
+        let (stream, mut last) = std::thread::scope(|scope| {
+            let monitor = scope.spawn(|| {
+                let mut last = None;
+                while streaming.load(Ordering::Acquire) && !self.gone() {
+                    last = self.status().or(last);
+                    std::thread::sleep(MONITOR_INTERVAL);
+                }
+                last
+            });
+            let stream = stream_lidar(
+                &mut source,
+                &StreamConfig {
+                    destination,
+                    speed: Some(self.speed),
+                    max_packets: None,
+                },
+            );
+            streaming.store(false, Ordering::Release);
+            (stream, monitor.join().ok().flatten())
+        });
+        let stream = stream?;
+        last = self.drain(&before, &stream).or(last);
+        last = self.camera_end().or(last);
         let wall_s = started.elapsed().as_secs_f64();
         let interrupted = self.gone();
         let recording = if self.record && !interrupted {
@@ -631,7 +650,8 @@ impl Driver {
     /// the run has none); the last status seen.
     fn camera_end(&self) -> Option<Status> {
         self.run.camera.as_ref()?;
-        let deadline = Instant::now() + self.run.camera_tail().div_f64(self.speed) + CAMERA_END_SLACK;
+        let deadline =
+            Instant::now() + self.run.camera_tail().div_f64(self.speed) + CAMERA_END_SLACK;
         let mut last = None;
         while !self.gone() && Instant::now() < deadline {
             if let Some(s) = self.status() {
@@ -643,7 +663,7 @@ impl Driver {
             }
             std::thread::sleep(POLL);
         }
-        if !last.as_ref().is_some_and(|s| s.camera.state == "ended") {
+        if !(self.gone() || last.as_ref().is_some_and(|s| s.camera.state == "ended")) {
             log::warn!("replay: the camera replay did not end (see the camera state)");
         }
         last
@@ -719,7 +739,8 @@ fn delta(before: &Status, after: &Status) -> (u64, u64, u64, u64) {
         a.packets.saturating_sub(b.packets),
         a.kernel_drops.saturating_sub(b.kernel_drops),
         a.ring_drops.saturating_sub(b.ring_drops),
-        a.foreign_source_drops.saturating_sub(b.foreign_source_drops),
+        a.foreign_source_drops
+            .saturating_sub(b.foreign_source_drops),
     )
 }
 
@@ -770,7 +791,9 @@ mod tests {
         assert!(matches!(e, ReplayError::BadPcap { .. }), "{e}");
 
         let crashed = run_dir_with(true, true);
-        let e = RecordedRun::inspect(crashed.path()).unwrap_err().to_string();
+        let e = RecordedRun::inspect(crashed.path())
+            .unwrap_err()
+            .to_string();
         assert!(e.contains("truthcart recover"), "{e}");
     }
 

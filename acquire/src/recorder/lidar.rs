@@ -123,7 +123,12 @@ impl LidarWriter {
     pub fn start(&self, writer: PcapWriter, path: PathBuf, run: Arc<ActiveRun>) -> bool {
         let (started, ack) = crossbeam_channel::bounded(1);
         self.commands
-            .send(Command::Start { writer, path, run, started })
+            .send(Command::Start {
+                writer,
+                path,
+                run,
+                started,
+            })
             .is_ok()
             && ack.recv_timeout(Duration::from_secs(20)).is_ok()
     }

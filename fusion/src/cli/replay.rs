@@ -9,7 +9,7 @@ use anyhow::Context;
 use clap::Args;
 
 /// `truthcart replay RUN_DIR --config FILE [--runtime-dir DIR] [--speed X] [--record]
-/// [--hold] [--json]`
+/// [--hold] [--wait-subscribers N] [--json]`
 #[derive(Debug, Args)]
 pub struct ReplayArgs {
     /// The run directory to replay (written by `truthcart acquire` or `truthcart sim run`).
