@@ -1,9 +1,9 @@
 //! `truthcart demo`: the main job. On a machine without sensors: simulate the thesis run (the
-//! hallway, three loops, the HDL-64E S2 and the Ladybug3), start `truthcart acquire` and
-//! `truthcart fuse` as real processes connected over iceoryx2, stream the run into them over
-//! loopback UDP (LIDAR) and the replay camera source (frames, aligned with the LIDAR stream),
-//! stop the run, let fusion run its end-of-run pass, export the database, and report the
-//! geo-tag accuracy against the simulator's ground truth.
+//! hallway, three loops, the HDL-64E S2 and the Ladybug3), start `truthcart replay --record`
+//! (the acquisition daemon, streaming the run in over loopback UDP and the replay camera
+//! source) and `truthcart fuse` as real processes connected over iceoryx2, let fusion run its
+//! end-of-run pass when the replay stops the run, export the database, and report the geo-tag
+//! accuracy against the simulator's ground truth.
 
 use std::io::Write;
 use std::net::UdpSocket;
@@ -230,16 +230,22 @@ pub fn run(mut args: DemoArgs) -> anyhow::Result<ExitCode> {
     let cart_path = out.join("cart.toml");
     write_cart_config(&sim, &cart_path, &runs, &runtime, port, args.speed)?;
 
-    // 3. The processes.
+    // 3. The processes: `truthcart replay` (the acquisition daemon replaying the simulated
+    // run, re-recording it) and fusion; the replay sends nothing before fusion subscribes.
     let t_acquire = Instant::now();
+    let replay_json = out.join("replay.json");
     let mut acquire = Proc::spawn(
-        "truthcart acquire",
+        "truthcart replay",
         Command::new(&exe)
-            .args(["acquire", "--config"])
+            .arg("replay")
+            .arg(&sim)
+            .arg("--config")
             .arg(&cart_path)
             .arg("--runtime-dir")
             .arg(&runtime)
-            .stdout(Stdio::null())
+            .args(["--speed", &args.speed.to_string()])
+            .args(["--record", "--hold", "--wait-subscribers", "1", "--json"])
+            .stdout(log_file(&replay_json)?)
             .stderr(log_file(&out.join("acquire.log"))?),
     )?;
     let socket = runtime.join(acquire::control::SOCKET_NAME);
@@ -253,11 +259,6 @@ pub fn run(mut args: DemoArgs) -> anyhow::Result<ExitCode> {
         }
         std::thread::sleep(Duration::from_millis(100));
     }
-    let reply = client::request(&socket, Request::Start, Duration::from_secs(30))?;
-    if !reply["ok"].as_bool().unwrap_or(false) {
-        bail!("the daemon refused to start a run: {reply}");
-    }
-    let run_dir = PathBuf::from(reply["run_dir"].as_str().unwrap_or_default());
     let ready = runtime.join("fuse.ready");
     let _ = std::fs::remove_file(&ready);
     let mut fuse = Proc::spawn(
@@ -276,33 +277,28 @@ pub fn run(mut args: DemoArgs) -> anyhow::Result<ExitCode> {
             .stderr(log_file(&out.join("fuse.log"))?),
     )?;
     let deadline = Instant::now() + Duration::from_secs(60);
-    while !ready.exists() {
+    let run_dir = loop {
+        let st = status(&socket).unwrap_or(Value::Null);
+        if ready.exists() && st["recording"]["state"] == "recording" {
+            break PathBuf::from(st["recording"]["run_dir"].as_str().unwrap_or_default());
+        }
         if Instant::now() > deadline {
             bail!(
-                "fusion did not subscribe; see {}",
-                out.join("fuse.log").display()
+                "fusion did not subscribe, or the replay did not start recording; see {} and {}",
+                out.join("fuse.log").display(),
+                out.join("acquire.log").display()
             );
         }
         std::thread::sleep(Duration::from_millis(50));
-    }
+    };
     println!(
-        "[2/5] acquire (pid {}) recording to {}, fuse subscribed",
+        "[2/5] replay (pid {}) recording to {}, fuse subscribed",
         acquire.child.as_ref().map_or(0, |c| c.id()),
         run_dir.display()
     );
 
-    // 4. Stream the run in.
+    // 4. The replay streams the run in; its summary line says when both streams have ended.
     let t_stream = Instant::now();
-    let mut stream = Proc::spawn(
-        "sim stream",
-        Command::new(&exe)
-            .args(["sim", "stream"])
-            .arg(&sim)
-            .args(["--to", &format!("127.0.0.1:{port}")])
-            .args(["--speed", &args.speed.to_string()])
-            .stdout(log_file(&out.join("stream.log"))?)
-            .stderr(Stdio::inherit()),
-    )?;
     let bar = ProgressBar::new(total_packets);
     bar.set_style(
         ProgressStyle::with_template(
@@ -310,13 +306,23 @@ pub fn run(mut args: DemoArgs) -> anyhow::Result<ExitCode> {
         )
         .unwrap_or_else(|_| ProgressStyle::default_bar()),
     );
-    let stream_status = loop {
-        if let Some(s) = stream
+    let replayed = loop {
+        if let Some(summary) = std::fs::read_to_string(&replay_json).ok().and_then(|t| {
+            t.lines()
+                .last()
+                .and_then(|l| serde_json::from_str::<Value>(l).ok())
+        }) {
+            break summary;
+        }
+        if let Some(st) = acquire
             .child
             .as_mut()
             .and_then(|c| c.try_wait().ok().flatten())
         {
-            break s;
+            bail!(
+                "truthcart replay failed ({st}); see {}",
+                out.join("acquire.log").display()
+            );
         }
         if let Some(st) = status(&socket) {
             bar.set_position(st["lidar"]["packets"].as_u64().unwrap_or(0));
@@ -328,36 +334,20 @@ pub fn run(mut args: DemoArgs) -> anyhow::Result<ExitCode> {
         }
         std::thread::sleep(Duration::from_millis(250));
     };
-    let _ = stream.wait(Duration::from_secs(1));
-    if !stream_status.success() {
-        bail!("sim stream failed ({stream_status})");
-    }
-    // The camera replay ends a little after the last LIDAR packet.
-    let deadline = Instant::now() + Duration::from_secs(30);
-    loop {
-        let st = status(&socket).unwrap_or(Value::Null);
-        bar.set_position(st["lidar"]["packets"].as_u64().unwrap_or(0));
-        let done = st["camera"]["state"] == "ended"
-            || st["camera"]["frames"].as_u64().unwrap_or(0) >= total_frames as u64;
-        if done || Instant::now() > deadline {
-            break;
-        }
-        std::thread::sleep(Duration::from_millis(100));
-    }
+    bar.set_position(replayed["lidar"]["packets_received"].as_u64().unwrap_or(0));
     bar.finish();
     let stream_s = t_stream.elapsed().as_secs_f64();
     let final_status = status(&socket).unwrap_or(Value::Null);
-    if final_status["recording"]["state"] != "recording" {
+    let stop = replayed["recording"].clone();
+    if stop.is_null() || stop["failed"] != false {
         bail!(
-            "the daemon stopped recording before the stream ended ({}): {}; see {}",
-            final_status["recording"]["state"],
+            "the replay's recording failed ({}); see {}",
             final_status["recording"]["error"]
                 .as_str()
                 .unwrap_or("no reason given"),
             out.join("acquire.log").display()
         );
     }
-    let stop = client::request(&socket, Request::Stop, Duration::from_secs(60))?;
 
     // 5. Fusion's end-of-run pass, then the daemon's exit.
     let bar = spinner("[4/5] fusion: end-of-run batch pass and final re-tagging");
