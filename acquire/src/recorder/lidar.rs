@@ -73,6 +73,7 @@ enum Command {
         writer: PcapWriter,
         path: PathBuf,
         run: Arc<ActiveRun>,
+        started: Sender<()>,
     },
     Stop {
         done: Sender<LidarStopReport>,
@@ -133,9 +134,18 @@ impl LidarWriter {
         })
     }
 
-    /// Starts writing into `writer` (the run's lidar.pcap at `path`).
+    /// Starts writing into `writer` (the run's lidar.pcap at `path`); returns once the thread
+    /// writes, so every datagram taken in after a `start` reply belongs to the run.
     pub fn start(&self, writer: PcapWriter, path: PathBuf, run: Arc<ActiveRun>) -> bool {
-        self.command(Command::Start { writer, path, run })
+        // Acknowledged: the reply to `start` must not go out before the thread records, or
+        // the datagrams taken in between would be missing from the run.
+        let (started, ack) = crossbeam_channel::bounded(1);
+        self.command(Command::Start {
+            writer,
+            path,
+            run,
+            started,
+        }) && ack.recv_timeout(Duration::from_secs(20)).is_ok()
     }
 
     /// Stops writing: flushes, syncs and closes the file; waits up to `timeout`.
@@ -232,7 +242,12 @@ impl Thread {
 
     fn command(&mut self, command: Command) {
         match command {
-            Command::Start { writer, path, run } => {
+            Command::Start {
+                writer,
+                path,
+                run,
+                started,
+            } => {
                 if let Some(old) = self.recording.take() {
                     log::error!("lidar writer: start while recording; closing the old run");
                     self.close(old);
@@ -247,6 +262,7 @@ impl Thread {
                     pending_ring_drops: 0,
                     pending_kernel_drops: 0,
                 });
+                let _ = started.send(());
             }
             Command::Stop { done } => {
                 // Datagrams received before the stop belong to the run.
