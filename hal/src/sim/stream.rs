@@ -14,9 +14,14 @@ use socket2::{Domain, Protocol, Socket, Type};
 
 use crate::source::{CameraFrameMeta, CameraSource, LidarSource};
 
-/// Sleeping is coarse (tens of microseconds late on a loaded machine); the last stretch
-/// before a packet is due is spun, so packets leave within a few microseconds of their time.
-const SPIN_BEFORE_DUE: Duration = Duration::from_micros(200);
+/// Sleeping is coarse (the kernel's default timer slack alone lets a sleep end 50 us late);
+/// the last stretch before a packet is due is spun, so packets leave within a few
+/// microseconds of their time. The sending thread asks for 1 us of timer slack
+/// ([`tighten_timer_slack`]), so the spin can be short: at the HDL-64E's 288 us packet period
+/// a 200 us spin kept a core 70 % busy at 1x, 50 us keeps it under a fifth.
+const SPIN_BEFORE_DUE: Duration = Duration::from_micros(50);
+/// Timer slack the sending thread asks for, ns.
+const TIMER_SLACK_NS: libc::c_ulong = 1_000;
 
 /// Largest datagram forwarded: Velodyne data and position packets are 1206 and 512 bytes.
 const MAX_DATAGRAM: usize = 2048;
@@ -155,6 +160,9 @@ pub fn stream_lidar_with_clock<S: LidarSource>(
         }
     }
     let socket = sender_socket(config.destination)?;
+    if config.speed.is_some() {
+        tighten_timer_slack();
+    }
     let mut buf = [0u8; MAX_DATAGRAM];
     let mut stats = StreamStats::default();
     let mut first: Option<(u64, Instant)> = None;
@@ -257,6 +265,20 @@ fn monotonic_ns() -> u64 {
     // SAFETY: clock_gettime writes one timespec; CLOCK_MONOTONIC always exists on Linux.
     unsafe { libc::clock_gettime(libc::CLOCK_MONOTONIC, &mut ts) };
     ts.tv_sec as u64 * 1_000_000_000 + ts.tv_nsec as u64
+}
+
+/// Lets this thread's sleeps end within [`TIMER_SLACK_NS`] of their time instead of the
+/// default 50 us (`PR_SET_TIMERSLACK`, this thread only). Failing only costs a longer spin's
+/// worth of lateness, so it is logged, not returned.
+fn tighten_timer_slack() {
+    // SAFETY: PR_SET_TIMERSLACK takes one integer argument and touches no memory.
+    let r = unsafe { libc::prctl(libc::PR_SET_TIMERSLACK, TIMER_SLACK_NS, 0, 0, 0) };
+    if r != 0 {
+        log::debug!(
+            "PR_SET_TIMERSLACK: {}: pacing keeps the default slack",
+            std::io::Error::last_os_error()
+        );
+    }
 }
 
 /// Sleeps until shortly before `due`, then spins to it.
