@@ -18,7 +18,6 @@ use hal::clock_model::{ClockModel, ClockModelConfig, ClockTracker};
 use iceoryx2::port::publisher::Publisher;
 use iceoryx2::port::subscriber::Subscriber;
 use iceoryx2::prelude::*;
-use iceoryx2::service::builder::publish_subscribe::PublishSubscribeOpenError;
 use iceoryx2::service::port_factory::publish_subscribe;
 
 use super::schema::{self, IpcService};
@@ -279,11 +278,7 @@ impl ClockPublisher {
             .publisher_builder()
             .max_loaned_samples(1)
             .create()
-            .map_err(|e| IpcError::Port {
-                service: name.to_owned(),
-                port: "publisher",
-                reason: format!("{e:?}"),
-            })?;
+            .map_err(|e| IpcError::port(name, "publisher", e))?;
         Ok(ClockPublisher {
             publisher,
             _service: service,
@@ -357,21 +352,11 @@ impl ClockSubscriber {
             .service_builder(&schema::service_name(&name)?)
             .publish_subscribe::<ClockModelsSample>()
             .open()
-            .map_err(|e| match e {
-                PublishSubscribeOpenError::DoesNotExist => IpcError::NotFound(name.clone()),
-                e => IpcError::Service {
-                    service: name.clone(),
-                    reason: format!("{e:?}"),
-                },
-            })?;
+            .map_err(|e| IpcError::open(&name, e))?;
         let subscriber = service
             .subscriber_builder()
             .create()
-            .map_err(|e| IpcError::Port {
-                service: name.clone(),
-                port: "subscriber",
-                reason: format!("{e:?}"),
-            })?;
+            .map_err(|e| IpcError::port(&name, "subscriber", e))?;
         Ok(ClockSubscriber {
             subscriber,
             _service: service,

@@ -107,3 +107,30 @@ pub enum IpcError {
     #[error("listing iceoryx2 nodes: {0}")]
     List(String),
 }
+
+impl IpcError {
+    /// A port of `service` that iceoryx2 would not create.
+    pub(crate) fn port(service: &str, port: &'static str, e: impl std::fmt::Debug) -> IpcError {
+        IpcError::Port {
+            service: service.to_owned(),
+            port,
+            reason: format!("{e:?}"),
+        }
+    }
+
+    /// A publish-subscribe service a subscriber could not open: [`IpcError::NotFound`] when
+    /// no daemon has created it (the usual case: fusion started first), else iceoryx2's reason.
+    pub(crate) fn open(
+        service: &str,
+        e: iceoryx2::service::builder::publish_subscribe::PublishSubscribeOpenError,
+    ) -> IpcError {
+        use iceoryx2::service::builder::publish_subscribe::PublishSubscribeOpenError;
+        match e {
+            PublishSubscribeOpenError::DoesNotExist => IpcError::NotFound(service.to_owned()),
+            e => IpcError::Service {
+                service: service.to_owned(),
+                reason: format!("{e:?}"),
+            },
+        }
+    }
+}

@@ -128,7 +128,7 @@ impl IpcPublishers {
             .allocation_strategy(AllocationStrategy::Static)
             .max_loaned_samples(PUBLISHER_LOANED_SAMPLES)
             .create()
-            .map_err(|e| port_error(&layout.lidar, "publisher", e))?;
+            .map_err(|e| IpcError::port(&layout.lidar, "publisher", e))?;
         let lidar_notifier = notifier(&node, &layout.lidar, &layout)?;
 
         let camera = pub_sub::<CameraFrameHeader>(
@@ -143,7 +143,7 @@ impl IpcPublishers {
             .allocation_strategy(AllocationStrategy::Static)
             .max_loaned_samples(PUBLISHER_LOANED_SAMPLES)
             .create()
-            .map_err(|e| port_error(&layout.camera, "publisher", e))?;
+            .map_err(|e| IpcError::port(&layout.camera, "publisher", e))?;
         let camera_notifier = notifier(&node, &layout.camera, &layout)?;
         let clock = ClockPublisher::create(&node, &layout.clock, layout.max_subscribers)?;
         let status = StatusPublisher::create(&node, &layout.status, layout.max_subscribers)?;
@@ -269,15 +269,7 @@ fn notifier(
     service
         .notifier_builder()
         .create()
-        .map_err(|e| port_error(&name, "notifier", e))
-}
-
-fn port_error(service: &str, port: &'static str, e: impl std::fmt::Debug) -> IpcError {
-    IpcError::Port {
-        service: service.to_owned(),
-        port,
-        reason: format!("{e:?}"),
-    }
+        .map_err(|e| IpcError::port(&name, "notifier", e))
 }
 
 /// Rate-limited logging of a publisher's failures.

@@ -10,7 +10,6 @@ use config::IpcConfig;
 use iceoryx2::port::publisher::Publisher;
 use iceoryx2::port::subscriber::Subscriber;
 use iceoryx2::prelude::*;
-use iceoryx2::service::builder::publish_subscribe::PublishSubscribeOpenError;
 use iceoryx2::service::port_factory::publish_subscribe;
 
 use super::schema::{self, IpcService};
@@ -93,11 +92,7 @@ impl StatusPublisher {
             .allocation_strategy(AllocationStrategy::Static)
             .max_loaned_samples(1)
             .create()
-            .map_err(|e| IpcError::Port {
-                service: name.to_owned(),
-                port: "publisher",
-                reason: format!("{e:?}"),
-            })?;
+            .map_err(|e| IpcError::port(name, "publisher", e))?;
         Ok(StatusPublisher {
             publisher,
             _service: service,
@@ -194,21 +189,11 @@ impl StatusSubscriber {
             .publish_subscribe::<[u8]>()
             .user_header::<StatusHeader>()
             .open()
-            .map_err(|e| match e {
-                PublishSubscribeOpenError::DoesNotExist => IpcError::NotFound(name.clone()),
-                e => IpcError::Service {
-                    service: name.clone(),
-                    reason: format!("{e:?}"),
-                },
-            })?;
+            .map_err(|e| IpcError::open(&name, e))?;
         let subscriber = service
             .subscriber_builder()
             .create()
-            .map_err(|e| IpcError::Port {
-                service: name.clone(),
-                port: "subscriber",
-                reason: format!("{e:?}"),
-            })?;
+            .map_err(|e| IpcError::port(&name, "subscriber", e))?;
         Ok(StatusSubscriber {
             subscriber,
             _service: service,

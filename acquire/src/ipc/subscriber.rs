@@ -35,7 +35,6 @@ use iceoryx2::port::listener::{Listener, ListenerWaitError};
 use iceoryx2::port::subscriber::Subscriber;
 use iceoryx2::prelude::*;
 use iceoryx2::service::builder::event::EventOpenError;
-use iceoryx2::service::builder::publish_subscribe::PublishSubscribeOpenError;
 use iceoryx2::service::port_factory::publish_subscribe;
 use serde::Serialize;
 
@@ -132,17 +131,11 @@ impl<H: std::fmt::Debug + ZeroCopySend + 'static> Topic<H> {
             .publish_subscribe::<[u8]>()
             .user_header::<H>()
             .open()
-            .map_err(|e| match e {
-                PublishSubscribeOpenError::DoesNotExist => IpcError::NotFound(name.clone()),
-                e => IpcError::Service {
-                    service: name.clone(),
-                    reason: format!("{e:?}"),
-                },
-            })?;
+            .map_err(|e| IpcError::open(&name, e))?;
         let subscriber = service
             .subscriber_builder()
             .create()
-            .map_err(|e| port_error(&name, "subscriber", e))?;
+            .map_err(|e| IpcError::port(&name, "subscriber", e))?;
         let ready = ServiceLayout::ready(&name);
         let listener = node
             .service_builder(&schema::service_name(&ready)?)
@@ -158,7 +151,7 @@ impl<H: std::fmt::Debug + ZeroCopySend + 'static> Topic<H> {
             })?
             .listener_builder()
             .create()
-            .map_err(|e| port_error(&ready, "listener", e))?;
+            .map_err(|e| IpcError::port(&ready, "listener", e))?;
         Ok(Topic {
             name,
             subscriber,
@@ -219,14 +212,6 @@ impl<H: std::fmt::Debug + ZeroCopySend + 'static> Topic<H> {
             what,
             reason: format!("{e:?}"),
         }
-    }
-}
-
-fn port_error(service: &str, port: &'static str, e: impl std::fmt::Debug) -> IpcError {
-    IpcError::Port {
-        service: service.to_owned(),
-        port,
-        reason: format!("{e:?}"),
     }
 }
 
