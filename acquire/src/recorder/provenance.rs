@@ -13,7 +13,7 @@
 
 use std::fs;
 use std::io::{self, Write};
-use std::path::{Path, PathBuf};
+use std::path::Path;
 
 use config::{CameraRecord, Config, LidarRecord, RunRecord};
 use hal::pcap::PcapFile;
@@ -97,10 +97,10 @@ impl RunSnapshot {
         let tmp = path.with_extension("toml.tmp");
         write_synced(&tmp, text.as_bytes())?;
         fs::rename(&tmp, path)?;
-        if let Some(dir) = path.parent() {
-            fs::File::open(dir)?.sync_all()?;
+        match path.parent() {
+            Some(dir) => super::sync_dir(dir),
+            None => Ok(()),
         }
-        Ok(())
     }
 
     /// Fills in what the Velodyne reported about itself in the first packets of `pcap`.
@@ -206,11 +206,6 @@ fn hex(bytes: &[u8]) -> String {
     bytes.iter().map(|b| format!("{b:02x}")).collect()
 }
 
-/// The calibration copy's path inside `run_dir`, if the snapshot names one.
-pub fn calibration_copy(run_dir: &Path, snapshot: &Config) -> Option<PathBuf> {
-    snapshot.lidar.calibration.as_ref().map(|p| run_dir.join(p))
-}
-
 #[cfg(test)]
 mod tests {
     use super::*;
@@ -248,7 +243,7 @@ mod tests {
         fs::write(&source, b"<edited/>").expect("edit");
         let text = fs::read_to_string(run.join("run.toml")).expect("read");
         let loaded = Config::from_toml_str(&text, "run.toml").expect("loads");
-        let copy = calibration_copy(&run, &loaded).expect("copy named");
+        let copy = run.join(loaded.lidar.calibration.as_ref().expect("copy named"));
         assert_eq!(fs::read(copy).expect("copy"), original);
         let record = loaded.run.expect("[run]");
         assert_eq!(

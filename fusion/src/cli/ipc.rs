@@ -165,6 +165,58 @@ fn open_retrying<S>(
     }
 }
 
+/// What [`until_end`] needs of a subscriber.
+trait Waits {
+    fn wait(&mut self, timeout: Duration) -> Result<Wake, IpcError>;
+    fn deadline(&self) -> Duration;
+}
+
+impl Waits for LidarSubscriber {
+    fn wait(&mut self, timeout: Duration) -> Result<Wake, IpcError> {
+        LidarSubscriber::wait(self, timeout)
+    }
+    fn deadline(&self) -> Duration {
+        LidarSubscriber::deadline(self)
+    }
+}
+
+impl Waits for CameraSubscriber {
+    fn wait(&mut self, timeout: Duration) -> Result<Wake, IpcError> {
+        CameraSubscriber::wait(self, timeout)
+    }
+    fn deadline(&self) -> Duration {
+        CameraSubscriber::deadline(self)
+    }
+}
+
+/// Waits and drains `sub` until `control` ends the listening or the publisher goes, then
+/// drains once more: what is still waiting was published before the end, so received +
+/// dropped adds up to what the publisher sent. How it ended goes into `tally`.
+fn until_end<S: Waits>(
+    sub: &mut S,
+    control: &Control,
+    tally: &mut Tally,
+    mut drain: impl FnMut(&mut S, &mut Tally) -> Result<(), IpcError>,
+) {
+    let mut listen = || -> Result<Ended, IpcError> {
+        loop {
+            if let Some(ended) = control.ended() {
+                return Ok(ended);
+            }
+            match sub.wait(control.wait_for(sub.deadline()))? {
+                Wake::Ready => drain(sub, tally)?,
+                Wake::Timeout => {}
+                Wake::PublisherGone => return Ok(Ended::PublisherGone),
+            }
+        }
+    };
+    let result = listen();
+    match result.and_then(|ended| drain(sub, tally).map(|()| ended)) {
+        Ok(ended) => tally.ended = Some(ended),
+        Err(e) => tally.error = Some(e.to_string()),
+    }
+}
+
 fn listen_lidar(
     mut sub: LidarSubscriber,
     control: &Control,
@@ -172,7 +224,7 @@ fn listen_lidar(
 ) -> Tally {
     let mut tally = Tally::default();
     let mut last_sequence: Option<u64> = None;
-    let mut drain = |sub: &mut LidarSubscriber, tally: &mut Tally| -> Result<(), IpcError> {
+    let drain = |sub: &mut LidarSubscriber, tally: &mut Tally| -> Result<(), IpcError> {
         loop {
             let got = sub.receive(|_, batch| {
                 let now = monotonic_ns();
@@ -203,25 +255,7 @@ fn listen_lidar(
             control.pace();
         }
     };
-    let result = (|| -> Result<Ended, IpcError> {
-        loop {
-            if let Some(ended) = control.ended() {
-                return Ok(ended);
-            }
-            match sub.wait(control.wait_for(sub.deadline()))? {
-                Wake::Ready => drain(&mut sub, &mut tally)?,
-                Wake::Timeout => {}
-                Wake::PublisherGone => return Ok(Ended::PublisherGone),
-            }
-        }
-    })();
-    // What is still waiting was published before the end: read it, so that received +
-    // dropped adds up to what the publisher sent.
-    let result = result.and_then(|ended| drain(&mut sub, &mut tally).map(|()| ended));
-    match result {
-        Ok(ended) => tally.ended = Some(ended),
-        Err(e) => tally.error = Some(e.to_string()),
-    }
+    until_end(&mut sub, control, &mut tally, drain);
     if let Some(mut out) = out {
         if out.flush().is_err() {
             tally.error = Some("writing --lidar-out failed".to_owned());
@@ -249,23 +283,7 @@ fn listen_camera(mut sub: CameraSubscriber, control: &Control) -> Tally {
             control.pace();
         }
     };
-    let result = (|| -> Result<Ended, IpcError> {
-        loop {
-            if let Some(ended) = control.ended() {
-                return Ok(ended);
-            }
-            match sub.wait(control.wait_for(sub.deadline()))? {
-                Wake::Ready => drain(&mut sub, &mut tally)?,
-                Wake::Timeout => {}
-                Wake::PublisherGone => return Ok(Ended::PublisherGone),
-            }
-        }
-    })();
-    let result = result.and_then(|ended| drain(&mut sub, &mut tally).map(|()| ended));
-    match result {
-        Ok(ended) => tally.ended = Some(ended),
-        Err(e) => tally.error = Some(e.to_string()),
-    }
+    until_end(&mut sub, control, &mut tally, drain);
     tally.counts = sub.counts();
     tally
 }
