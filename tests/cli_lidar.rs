@@ -6,7 +6,7 @@ use std::process::Command;
 use hal::pcap::{PcapWriter, PcapWriterOptions};
 use hal::velodyne::test_pattern::{TestPattern, TestPatternConfig};
 use hal::velodyne::{Calibration, Model};
-use truthcart_tests::{run, run_ok, shared_data, truthcart_bin};
+use truthcart_tests::{run, run_ok, bundled_data, truthcart_bin};
 
 fn truthcart() -> Command {
     Command::new(truthcart_bin())
@@ -68,7 +68,7 @@ fn info_reports_differences_between_file_and_stream() {
         &pcap,
         &[
             "--calibration",
-            shared_data("velodyne/64e_utexas.yaml")
+            bundled_data("velodyne/64e_utexas.yaml")
                 .to_str()
                 .expect("utf-8"),
         ],
@@ -81,7 +81,7 @@ fn info_reports_differences_between_file_and_stream() {
         &pcap,
         &[
             "--calibration",
-            shared_data("velodyne/64e_s2.1-sztaki.yaml")
+            bundled_data("velodyne/64e_s2.1-sztaki.yaml")
                 .to_str()
                 .expect("utf-8"),
         ],
@@ -94,7 +94,7 @@ fn dump_csv_has_the_documented_columns_and_every_point() {
     let dir = tempfile::tempdir().expect("tempdir");
     let pcap = synth(dir.path(), "1");
     let csv = dir.path().join("points.csv");
-    let calibration = shared_data("velodyne/64e_s2.1-sztaki.yaml");
+    let calibration = bundled_data("velodyne/64e_s2.1-sztaki.yaml");
     run_ok(
         truthcart()
             .args(["lidar", "dump", "--format", "csv", "--pcap"])
@@ -214,7 +214,7 @@ fn malformed_packets_are_counted_and_a_truncated_file_keeps_what_came_before() {
 
 #[test]
 fn hdl32e_real_capture_info() {
-    let info = info_json(&shared_data("velodyne/hdl32e_real_capture.pcap"), &[]);
+    let info = info_json(&bundled_data("velodyne/hdl32e_real_capture.pcap"), &[]);
     assert_eq!(info["model"], "HDL-32E");
     assert_eq!(info["data_packets"], 84);
     assert_eq!(info["malformed_packets"], 0);

@@ -3,7 +3,7 @@
 //! HDL-64E S2: a synthetic capture of several revolutions written by the real binary
 //! (`truthcart lidar synth`: test-pattern returns, the real status-byte calibration cycle),
 //! decoded by both with the sztaki S2.1 calibration, and again with the calibration each side
-//! recovers from the status bytes. HDL-32E: the real capture in `shared/data`.
+//! recovers from the status bytes. HDL-32E: the real capture in `hal/data/velodyne`.
 //! Every point must agree within 1 mm and every intensity exactly; both sides must keep the
 //! same returns.
 
@@ -15,7 +15,7 @@ use hal::pcap::{PcapFile, VELODYNE_DATA_PORT};
 use hal::velodyne::decode::PointDecoder;
 use hal::velodyne::status::StatusCycleAssembler;
 use hal::velodyne::{Calibration, Model, Packet};
-use truthcart_tests::{peer_velodyne_points, run_ok, shared_data, truthcart_bin};
+use truthcart_tests::{peer_velodyne_points, run_ok, bundled_data, truthcart_bin};
 
 /// (packet index, ring, firing time after the packet stamp in 10 ns steps): unique per return.
 type Key = (u32, u8, i64);
@@ -113,7 +113,7 @@ fn synth_hdl64e(dir: &Path) -> std::path::PathBuf {
             .args(["lidar", "synth", "--revolutions", "13", "--out"])
             .arg(&pcap)
             .arg("--calibration")
-            .arg(shared_data("velodyne/64e_s2.1-sztaki.yaml")),
+            .arg(bundled_data("velodyne/64e_s2.1-sztaki.yaml")),
     );
     pcap
 }
@@ -122,7 +122,7 @@ fn synth_hdl64e(dir: &Path) -> std::path::PathBuf {
 fn hdl64e_s2_synthetic_capture_matches_velodyne_decoder() {
     let dir = tempfile::tempdir().expect("tempdir");
     let pcap = synth_hdl64e(dir.path());
-    let yaml = shared_data("velodyne/64e_s2.1-sztaki.yaml");
+    let yaml = bundled_data("velodyne/64e_s2.1-sztaki.yaml");
     let calibration = Calibration::load(&yaml).expect("calibration");
     let ours = ours(&pcap, Model::Hdl64eS2, &calibration);
     let peer = peer(&pcap, "HDL64E_S2", Some(yaml.to_str().expect("utf-8 path")));
@@ -158,7 +158,7 @@ fn hdl64e_s2_streamed_calibration_reads_the_same_for_both() {
 
 #[test]
 fn hdl32e_real_capture_matches_velodyne_decoder() {
-    let pcap = shared_data("velodyne/hdl32e_real_capture.pcap");
+    let pcap = bundled_data("velodyne/hdl32e_real_capture.pcap");
     let ours = ours(&pcap, Model::Hdl32e, &Calibration::hdl32e());
     let peer = peer(&pcap, "HDL32E", None);
     assert_agree(&ours, &peer, "HDL-32E real capture");

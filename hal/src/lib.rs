@@ -12,4 +12,6 @@ pub mod pcap;
 pub mod record;
 pub mod sim;
 pub mod source;
+#[cfg(test)]
+mod test_files;
 pub mod velodyne;

@@ -1,5 +1,5 @@
-//! Shared helpers for the end-to-end tests: where the real `truthcart` binary, the peers'
-//! Python and the shared sensor data are, and running a command with a readable failure.
+//! Helpers for the end-to-end tests: where the real `truthcart` binary, the peers' Python and
+//! the bundled sensor data are, and running a command with a readable failure.
 
 pub mod daemon;
 
@@ -14,12 +14,13 @@ pub fn repo_root() -> PathBuf {
         .to_path_buf()
 }
 
-/// A file under `../shared/data/` (the read-only sensor data beside the repository).
-pub fn shared_data(relative: &str) -> PathBuf {
-    let path = repo_root().join("../shared/data").join(relative);
+/// A file of the real sensor data bundled in the repository (`hal/data/`, with its sources
+/// and licences in `hal/data/velodyne/README.md`), e.g. `velodyne/hdl32e_real_capture.pcap`.
+pub fn bundled_data(relative: &str) -> PathBuf {
+    let path = repo_root().join("hal/data").join(relative);
     assert!(
-        path.exists(),
-        "shared data file {} is missing",
+        path.is_file(),
+        "bundled data file {} is missing from the checkout",
         path.display()
     );
     path

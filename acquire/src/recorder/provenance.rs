@@ -268,7 +268,7 @@ mod tests {
 
     const BUNDLED_YAML: &str = concat!(
         env!("CARGO_MANIFEST_DIR"),
-        "/../hal/data/64e_s2.1-sztaki.yaml"
+        "/../hal/data/velodyne/64e_s2.1-sztaki.yaml"
     );
 
     /// A synthetic HDL-64E S2 capture of `packets` packets with the bundled calibration in

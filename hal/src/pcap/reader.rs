@@ -1190,8 +1190,7 @@ mod tests {
     const MEM: &str = "<test capture>";
 
     fn real_capture() -> PathBuf {
-        PathBuf::from(env!("CARGO_MANIFEST_DIR"))
-            .join("../../shared/data/velodyne/hdl32e_real_capture.pcap")
+        PathBuf::from(crate::test_files::HDL32E_PCAP)
     }
 
     /// Arbitrary but reproducible bytes.

@@ -85,8 +85,7 @@ mod tests {
     use std::path::PathBuf;
 
     fn real_capture() -> PathBuf {
-        PathBuf::from(env!("CARGO_MANIFEST_DIR"))
-            .join("../../shared/data/velodyne/hdl32e_real_capture.pcap")
+        PathBuf::from(crate::test_files::HDL32E_PCAP)
     }
 
     #[test]

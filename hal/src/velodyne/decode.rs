@@ -630,7 +630,7 @@ impl PointDecoder {
 
 #[cfg(test)]
 pub(crate) mod tests {
-    use super::super::calibration::test_files::*;
+    use crate::test_files::*;
     use super::super::packet::{BlockRepr, MalformedKind, Repr, ReturnRepr, PAYLOAD_LEN};
     use super::*;
 

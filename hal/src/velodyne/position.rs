@@ -17,7 +17,7 @@
 //! | 278 | 234 | reserved |
 //!
 //! The timestamp and NMEA offsets are the ones velodyne-decoder reads for every model
-//! (`data[0xC6..]`, `data[0xCE..]`), and the real HDL-32E capture in `shared/data` confirms the
+//! (`data[0xC6..]`, `data[0xCE..]`), and the real HDL-32E capture in `hal/data/velodyne` confirms the
 //! timestamp: each of its 16 position packets carries a clock value 1.3 to 2.5 ms after the
 //! timestamp (bytes 1200..1204, first firing) of the data packet captured just before it, about
 //! one data-packet period. That unit had no GPS attached: its NMEA field, IMU words and
@@ -752,8 +752,7 @@ mod tests {
     use std::path::PathBuf;
 
     fn real_capture() -> PathBuf {
-        PathBuf::from(env!("CARGO_MANIFEST_DIR"))
-            .join("../../shared/data/velodyne/hdl32e_real_capture.pcap")
+        PathBuf::from(crate::test_files::HDL32E_PCAP)
     }
 
     /// A sentence in the Garmin 18x LVC format Velodyne documents for its GPS input.

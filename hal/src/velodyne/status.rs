@@ -664,7 +664,7 @@ impl StatusCycleAssembler {
 
 #[cfg(test)]
 mod tests {
-    use super::super::calibration::test_files::*;
+    use crate::test_files::*;
     use super::super::calibration::CalibrationTolerance;
     use super::*;
 

@@ -21,7 +21,7 @@ use super::status::{
 use crate::source::{LidarPacketMeta, LidarSource};
 
 /// HDL-32E status bytes: return mode "strongest" and the 32E's factory/product byte, as the
-/// real capture in `shared/data` carries them.
+/// real capture in `hal/data/velodyne` carries them.
 const HDL32E_STATUS: (u8, u8) = (0x37, 0x21);
 
 /// What the pattern looks like.
@@ -268,7 +268,7 @@ mod tests {
     use crate::velodyne::status::{StatusCycleAssembler, PACKETS_PER_BLOCK};
 
     fn sztaki() -> Calibration {
-        Calibration::from_ros_yaml(crate::velodyne::calibration::test_files::SZTAKI_YAML)
+        Calibration::from_ros_yaml(crate::test_files::SZTAKI_YAML)
             .expect("sztaki calibration parses")
     }
 

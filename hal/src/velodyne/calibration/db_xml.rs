@@ -276,7 +276,7 @@ pub fn parse(text: &str, path: Option<&Path>) -> Result<Calibration, Calibration
 
 #[cfg(test)]
 mod tests {
-    use super::super::test_files::*;
+    use crate::test_files::*;
     use super::super::CalibrationTolerance;
     use super::*;
 

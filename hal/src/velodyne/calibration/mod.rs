@@ -382,10 +382,10 @@ impl Calibration {
         }
     }
 
-    /// The bundled HDL-64E S2 calibration: one real S2.1 unit's ROS YAML (`hal/data/`), the
+    /// The bundled HDL-64E S2 calibration: one real S2.1 unit's ROS YAML (`hal/data/velodyne/`), the
     /// default of the simulated 64E and of `truthcart lidar synth`, so that they need no file.
     pub fn builtin_hdl64e_s2() -> Calibration {
-        const SZTAKI_S21_YAML: &str = include_str!("../../../data/64e_s2.1-sztaki.yaml");
+        const SZTAKI_S21_YAML: &str = include_str!("../../../data/velodyne/64e_s2.1-sztaki.yaml");
         match Calibration::from_ros_yaml_str(SZTAKI_S21_YAML) {
             Ok(calibration) => Calibration {
                 source: CalibrationSource::Builtin(Model::Hdl64eS2),
@@ -620,32 +620,8 @@ fn file_name(path: Option<&Path>) -> String {
 }
 
 #[cfg(test)]
-pub(crate) mod test_files {
-    /// The sztaki HDL-64E S2.1 db.xml.
-    pub const SZTAKI_XML: &str = concat!(
-        env!("CARGO_MANIFEST_DIR"),
-        "/../../shared/data/velodyne/64e_s2.1-sztaki.xml"
-    );
-    /// The same unit's ROS YAML.
-    pub const SZTAKI_YAML: &str = concat!(
-        env!("CARGO_MANIFEST_DIR"),
-        "/../../shared/data/velodyne/64e_s2.1-sztaki.yaml"
-    );
-    /// Another HDL-64E's ROS YAML.
-    pub const UTEXAS_YAML: &str = concat!(
-        env!("CARGO_MANIFEST_DIR"),
-        "/../../shared/data/velodyne/64e_utexas.yaml"
-    );
-    /// A real HDL-32E capture.
-    pub const HDL32E_PCAP: &str = concat!(
-        env!("CARGO_MANIFEST_DIR"),
-        "/../../shared/data/velodyne/hdl32e_real_capture.pcap"
-    );
-}
-
-#[cfg(test)]
 mod tests {
-    use super::test_files::*;
+    use crate::test_files::*;
 
     #[test]
     fn builtin_hdl64e_s2_is_the_sztaki_unit() {

@@ -411,7 +411,7 @@ impl Calibration {
 
 #[cfg(test)]
 mod tests {
-    use super::super::test_files::*;
+    use crate::test_files::*;
     use super::super::CalibrationTolerance;
     use super::*;
 
