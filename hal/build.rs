@@ -1,27 +1,11 @@
 //! Links libdc1394 (the Ladybug3's IEEE-1394 driver) when the `dc1394` feature is on, the
 //! default. pkg-config finds Debian's `libdc1394-dev` (`libdc1394-2.pc`, `-ldc1394`); the
 //! bindings themselves are hand-written in `src/dc1394/ffi.rs` against the 2.2 headers.
-//!
-//! Always links libjpeg-turbo's TurboJPEG API (Debian `libturbojpeg0-dev`, `libturbojpeg.pc`)
-//! for the camera simulator's JPEG encoding (`src/sim/camera/jpeg.rs`).
 
 fn main() {
     println!("cargo:rerun-if-changed=build.rs");
     #[cfg(feature = "dc1394")]
     link_dc1394();
-    link_turbojpeg();
-}
-
-fn link_turbojpeg() {
-    if let Err(err) = pkg_config::Config::new()
-        .atleast_version("2.0.0")
-        .probe("libturbojpeg")
-    {
-        panic!(
-            "\n\nhal: libturbojpeg not found through pkg-config ({err}).\n\
-             Install it (Debian/Ubuntu: `apt-get install libturbojpeg0-dev`, or run scripts/setup).\n"
-        );
-    }
 }
 
 #[cfg(feature = "dc1394")]

@@ -7,7 +7,7 @@ use std::process::Command;
 use hal::ladybug::frame::{Frame, Repr};
 use hal::ladybug::Mode;
 use hal::record::frame_store::FrameStore;
-use hal::sim::RunDir;
+use hal::record::RunDir;
 use truthcart_tests::{run_ok, truthcart_bin};
 
 fn sim_run(out: &Path, seed: &str) {
@@ -72,7 +72,7 @@ fn sim_run_records_camera_frames_with_truth_reproducibly() {
     }
 
     // Truth: six sensor poses per frame, unit quaternions, exposure before arrival.
-    let truth = std::fs::read_to_string(ra.camera_frames_csv()).expect("camera_frames.csv");
+    let truth = std::fs::read_to_string(ra.truth().camera_frames_csv()).expect("camera_frames.csv");
     let rows: Vec<Vec<f64>> = truth
         .lines()
         .skip(1)
@@ -107,7 +107,7 @@ fn sim_run_records_camera_frames_with_truth_reproducibly() {
             ra.camera_dir().join("frames.idx"),
             rb.camera_dir().join("frames.idx"),
         ),
-        (ra.camera_frames_csv(), rb.camera_frames_csv()),
+        (ra.truth().camera_frames_csv(), rb.truth().camera_frames_csv()),
         (ra.lidar_pcap(), rb.lidar_pcap()),
     ] {
         assert_eq!(

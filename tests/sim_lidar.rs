@@ -3,7 +3,8 @@
 
 use std::process::Command;
 
-use hal::sim::{RunDir, SimRunConfig, World};
+use hal::record::RunDir;
+use sim::{SimRunConfig, World};
 use truthcart_tests::{run, run_ok, truthcart_bin};
 
 fn truthcart() -> Command {
@@ -68,9 +69,9 @@ fn sim_run_writes_a_run_directory_the_lidar_tools_read() {
         (sim.seed, sim.seconds, sim.trajectory.loops),
         (7, Some(1.3), 3)
     );
-    let tum = std::fs::read_to_string(run_dir.platform_tum()).expect("platform.tum");
+    let tum = std::fs::read_to_string(run_dir.truth().platform_tum()).expect("platform.tum");
     assert_eq!(tum.lines().filter(|l| !l.starts_with('#')).count(), 131);
-    let survey = std::fs::read_to_string(run_dir.survey_csv()).expect("survey.csv");
+    let survey = std::fs::read_to_string(run_dir.truth().survey_csv()).expect("survey.csv");
     assert_eq!(survey.lines().count(), 25);
 
     let out = run_ok(
@@ -91,7 +92,7 @@ fn sim_run_writes_a_run_directory_the_lidar_tools_read() {
 /// world's surfaces: an independent decoder recovers the simulated geometry.
 #[test]
 fn velodyne_decoder_recovers_the_simulated_geometry() {
-    use hal::sim::{RayCaster, Trajectory};
+    use sim::{RayCaster, Trajectory};
     use truthcart_tests::peer_velodyne_points;
 
     let dir = tempfile::tempdir().expect("tempdir");
@@ -105,7 +106,7 @@ fn velodyne_decoder_recovers_the_simulated_geometry() {
     let points = peer_velodyne_points(&run_dir.lidar_pcap(), "HDL64E_S2", Some("stream"));
     let sim = std::fs::read_to_string(run_dir.sim_toml()).expect("sim.toml");
     let sim = SimRunConfig::from_sim_toml(&sim, "sim.toml").expect("sim.toml parses");
-    let world = World::load(run_dir.world_toml()).expect("world.toml");
+    let world = World::load(run_dir.truth().world_toml()).expect("world.toml");
     let trajectory = Trajectory::new(&world.path, &sim.trajectory).expect("trajectory");
     let caster = RayCaster::new(&world);
     let mut dists = Vec::new();

@@ -18,11 +18,12 @@
 
 use std::time::{Duration, Instant};
 
-use acquire::clock::monotonic_ns;
-use acquire::ipc::cleanup::StaleCleanup;
-use acquire::ipc::lidar_batch::record_len;
-use acquire::ipc::schema::{self, LidarBatchHeader, ServiceLayout};
-use acquire::ipc::{CameraSubscriber, IpcPublishers, LidarSubscriber, Wake};
+use hal::host_clock::monotonic_ns;
+use acquire::publish::cleanup::StaleCleanup;
+use contract::lidar_batch::record_len;
+use contract::schema::{self, LidarBatchHeader, ServiceLayout};
+use acquire::publish::IpcPublishers;
+use contract::{CameraSubscriber, LidarSubscriber, Wake};
 use acquire::lidar::LidarReceiver;
 use acquire::recorder::lidar::LidarWriter;
 use config::IpcConfig;
@@ -126,7 +127,7 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
 /// the iceoryx2 LIDAR service, at the HDL-64E's 3,472 packets/s.
 fn lidar_latency_at_1x(
     config: &IpcConfig,
-    publisher: acquire::ipc::LidarPublisher,
+    publisher: acquire::publish::LidarPublisher,
     seconds: f64,
 ) -> Result<(), Box<dyn std::error::Error>> {
     const RATE: f64 = 3472.2;

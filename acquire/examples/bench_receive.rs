@@ -22,7 +22,7 @@ use std::sync::atomic::{AtomicBool, Ordering};
 use std::sync::Arc;
 use std::time::{Duration, Instant};
 
-use acquire::clock::monotonic_ns;
+use hal::host_clock::monotonic_ns;
 use acquire::lidar::{LidarReceiver, LidarStats, ReceiverOptions};
 use config::LidarConfig;
 use hal::velodyne::test_pattern::{TestPattern, TestPatternConfig};

@@ -37,18 +37,19 @@ use crossbeam_channel::RecvTimeoutError;
 use hal::clock_model::ClockModel;
 use hal::pcap::{PcapWriter, PcapWriterOptions};
 use hal::record::frame_store::FrameStoreWriter;
-use hal::sim::run_dir::RunDir;
+use hal::record::RunDir;
 use nix::sys::signal::{SigSet, Signal};
 use serde_json::{json, Value};
 
 use crate::camera::{backend_name, CameraStats, CameraThread};
-use crate::clock::{monotonic_ns, realtime_ns, ClockOffset};
+use hal::host_clock::{monotonic_ns, realtime_ns, ClockOffset};
 use crate::control::server::{error_reply, ControlServer, Envelope};
-use crate::control::{self, CameraStatus, LidarStatus, RecordingStatus, Status, STATUS_VERSION};
-use crate::ipc::cleanup::{self, StaleCleanup};
-use crate::ipc::clock_service::{notably_changed, SharedClockModel};
-use crate::ipc::status_service::STATUS_TOPIC;
-use crate::ipc::{shm, CameraPublisher, IpcError, IpcPublishers, LidarPublisher, ServiceLayout};
+use crate::publish::cleanup::{self, StaleCleanup};
+use crate::publish::clock::{notably_changed, SharedClockModel};
+use crate::publish::{shm, CameraPublisher, IpcPublishers, LidarPublisher};
+use contract::control::{self, CameraStatus, LidarStatus, RecordingStatus, Status, STATUS_VERSION};
+use contract::status::STATUS_TOPIC;
+use contract::{IpcError, ServiceLayout};
 use crate::lidar::{LidarReceiver, ReceiverOptions};
 use crate::notify;
 use crate::recorder::events::{EventLog, CLOCK_EVENT_INTERVAL};
@@ -94,7 +95,7 @@ pub enum DaemonError {
     },
     /// The control socket could not be set up.
     #[error(transparent)]
-    Control(#[from] control::server::ControlError),
+    Control(#[from] crate::control::server::ControlError),
     /// The iceoryx2 services could not be set up.
     #[error("iceoryx2 publishing: {0}")]
     Ipc(#[from] IpcError),
@@ -419,7 +420,7 @@ impl Supervisor {
         }
     }
 
-    /// The STATUS document (see [`crate::control`]), with the `ipc` object.
+    /// The STATUS document (see [`contract::control`]), with the `ipc` object.
     fn status_json(&self) -> Result<Value, serde_json::Error> {
         let mut status = serde_json::to_value(self.status())?;
         status["ipc"] = match &self.ipc {

@@ -7,7 +7,7 @@
 //! to the first LIDAR datagram and sped up like the LIDAR stream; the LIDAR socket accepts
 //! the loopback sender; nothing else changes. A driver thread waits until the daemon answers
 //! `status` (services created, socket bound), starts a recording run if asked, then sends
-//! the run's `lidar.pcap` over UDP with the original pacing ([`hal::sim::stream_lidar`], the
+//! the run's `lidar.pcap` over UDP with the original pacing ([`hal::source::stream_lidar`], the
 //! sender of `truthcart sim stream`), waits until the daemon has taken every packet and the
 //! camera replay has played its last frame, stops the recording, and ends the daemon (unless
 //! holding).
@@ -28,13 +28,14 @@ use hal::pcap::{
     PcapFile, PcapLidarSource, PcapReadError, VELODYNE_DATA_PORT, VELODYNE_POSITION_PORT,
 };
 use hal::record::frame_store::{FrameStore, FrameStoreError};
-use hal::sim::run_dir::RunDir;
-use hal::sim::{stream_lidar, StreamConfig, StreamError, StreamStats};
-use hal::source::{LidarPacketMeta, LidarSource};
+use hal::record::RunDir;
+use hal::source::{
+    stream_lidar, LidarPacketMeta, LidarSource, StreamConfig, StreamError, StreamStats,
+};
 use nix::sys::signal::{SigSet, Signal};
 use serde::Serialize;
 
-use crate::control::{client, Request, Status};
+use contract::control::{client, Request, Status};
 use crate::daemon::{self, DaemonError, DaemonOptions};
 use crate::recorder::{self, MARKER_FILE};
 

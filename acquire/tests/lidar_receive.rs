@@ -9,13 +9,14 @@ use std::net::{IpAddr, Ipv4Addr, SocketAddr, SocketAddrV4, UdpSocket};
 use std::sync::Arc;
 use std::time::{Duration, Instant};
 
-use acquire::clock::{monotonic_ns, realtime_ns};
+use hal::host_clock::{monotonic_ns, realtime_ns};
 use acquire::lidar::{
     LidarReceiveError, LidarReceiveSnapshot, LidarReceiver, LidarStats, PacketConsumer,
-    ReceiverOptions, SLOT_PAYLOAD_CAPACITY,
+    ReceiverOptions,
 };
+use contract::MAX_DATAGRAM_BYTES;
 use config::LidarConfig;
-use hal::sim::stream::{stream_lidar, StreamConfig};
+use hal::source::{stream_lidar, StreamConfig};
 use hal::source::LidarSource;
 use hal::velodyne::test_pattern::{TestPattern, TestPatternConfig};
 use hal::velodyne::{Calibration, MalformedKind, Packet, PAYLOAD_LEN};
@@ -232,7 +233,7 @@ fn valid_packets_arrive_in_order_with_kernel_stamps() {
     receiver.stop().expect("stop");
 }
 
-/// The simulator's network side (`hal::sim::stream`, what `truthcart sim stream` runs) into
+/// The simulator's network side (`hal::source::pace`, what `truthcart sim stream` runs) into
 /// the receiver, read back through the `LidarSource` trait, which ends when the receiver
 /// stops.
 #[test]
@@ -317,9 +318,9 @@ fn malformed_datagrams_are_delivered_flagged_and_counted_by_kind() {
         assert_eq!(got.malformed(), *kind, "case {i}");
         assert_eq!(got.packet().is_ok(), kind.is_none(), "case {i}");
         assert_eq!(got.wire_len(), sent.len(), "case {i}");
-        if sent.len() > SLOT_PAYLOAD_CAPACITY {
+        if sent.len() > MAX_DATAGRAM_BYTES {
             assert!(got.is_truncated());
-            assert_eq!(got.payload(), &sent[..SLOT_PAYLOAD_CAPACITY]);
+            assert_eq!(got.payload(), &sent[..MAX_DATAGRAM_BYTES]);
         } else {
             assert!(!got.is_truncated());
             assert_eq!(got.payload(), &sent[..], "case {i}");

@@ -1,4 +1,4 @@
-//! The simulator's JPEG encoder (libjpeg-turbo's TurboJPEG API, hal::sim::camera::jpeg)
+//! The simulator's JPEG encoder (libjpeg-turbo's TurboJPEG API, sim::camera::jpeg)
 //! against OpenCV's imencode (libjpeg-turbo's libjpeg API on Debian) and the pure-Rust
 //! jpeg-encoder crate (the alternative that was measured and rejected), on the same Bayer
 //! planes of a simulated frame, in the same run, interleaved.
@@ -6,8 +6,8 @@
 
 use hal::ladybug::frame::Frame;
 use hal::ladybug::{PLANES, SENSORS};
-use hal::sim::camera::{CameraSimConfig, CameraSimulator};
-use hal::sim::{HostTimeline, Trajectory, TrajectoryConfig, World};
+use sim::camera::{CameraSimConfig, CameraSimulator};
+use sim::{HostTimeline, Trajectory, TrajectoryConfig, World};
 use opencv::core::{Mat, Vector};
 use opencv::imgcodecs;
 use opencv::prelude::*;
@@ -20,7 +20,7 @@ fn main() -> anyhow::Result<()> {
     let world = World::thesis_hallway();
     let trajectory = Trajectory::new(&world.path, &TrajectoryConfig::default())?;
     let cfg = config::Config::default();
-    let head = fusion::simulation::head_model(&cfg.camera, w, h);
+    let head = rig::head_model(&cfg.camera, w, h);
     let mut sim = CameraSimulator::new(
         &world,
         trajectory,
@@ -56,7 +56,7 @@ fn main() -> anyhow::Result<()> {
     let (mut tj_s, mut tj_bytes) = (0.0, 0usize);
     let mut out = Vec::new();
     let mut buf = Vector::<u8>::new();
-    let mut tj = hal::sim::camera::jpeg::GrayJpegEncoder::new()?;
+    let mut tj = sim::camera::jpeg::GrayJpegEncoder::new()?;
     for _ in 0..reps {
         // Interleave the three so that machine noise hits all alike.
         let t = std::time::Instant::now();

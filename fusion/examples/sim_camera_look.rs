@@ -4,8 +4,8 @@
 
 use fusion::camera::{DecodeParams, Decoder};
 use hal::ladybug::Mode;
-use hal::sim::camera::{CameraSimConfig, CameraSimulator};
-use hal::sim::{HostTimeline, Trajectory, TrajectoryConfig, World};
+use sim::camera::{CameraSimConfig, CameraSimulator};
+use sim::{HostTimeline, Trajectory, TrajectoryConfig, World};
 use opencv::core::Vector;
 use opencv::imgcodecs;
 
@@ -26,7 +26,7 @@ fn main() -> anyhow::Result<()> {
         })
         .unwrap_or(10.0);
     let cfg = config::Config::default();
-    let head = fusion::simulation::head_model(&cfg.camera, w, h);
+    let head = rig::head_model(&cfg.camera, w, h);
     let mut sim = CameraSimulator::new(
         &world,
         trajectory,

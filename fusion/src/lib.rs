@@ -6,5 +6,4 @@ pub mod export;
 pub mod fuse;
 pub mod markers;
 pub mod odometry;
-pub mod simulation;
 pub mod smoother;

@@ -1,7 +1,7 @@
-//! The simulator's ArUco table (`hal::sim::aruco`, generated once from OpenCV) is OpenCV's
+//! The simulator's ArUco table (`sim::aruco`, generated once from OpenCV) is OpenCV's
 //! DICT_6X6_250, cell for cell: what the simulator prints is what fusion's detector reads.
 
-use hal::sim::aruco::{self, MARKER_CELLS};
+use sim::aruco::{self, MARKER_CELLS};
 use opencv::aruco::{draw_marker, get_predefined_dictionary, PREDEFINED_DICTIONARY_NAME};
 use opencv::core::{Mat, CV_8UC1};
 use opencv::prelude::*;

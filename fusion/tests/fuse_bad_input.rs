@@ -27,7 +27,8 @@ use fusion::fuse::{FusionRun, Tag};
 use hal::ladybug::SENSORS;
 use hal::pcap::{PcapFile, VELODYNE_DATA_PORT};
 use hal::record::frame_store::FrameStore;
-use hal::sim::{write_run, RunDir, SimRunConfig, World};
+use hal::record::RunDir;
+use sim::{write_run, SimRunConfig, World};
 use hal::velodyne::Calibration;
 
 /// Simulated seconds: long enough for a few markers to pass s1 and for a problem in the
@@ -62,12 +63,12 @@ fn fixture() -> &'static Fixture {
         sim.seconds = Some(RUN_S);
         // The snapshot `truthcart sim run` writes (its run.toml), at the reduced resolution.
         let mut cart = Config::default();
-        fusion::simulation::scale_camera(&mut cart.camera, WIDTH, HEIGHT);
+        rig::scale_camera(&mut cart.camera, WIDTH, HEIGHT);
         cart.lidar.backend = config::LidarBackend::Simulator;
         cart.camera.backend = config::CameraBackend::Simulator;
         cart.lidar.expected_rpm = sim.lidar.rpm.round() as u32;
         let snapshot = cart.to_toml().expect("config snapshot");
-        let head = fusion::simulation::head_model(&cart.camera, WIDTH, HEIGHT);
+        let head = rig::head_model(&cart.camera, WIDTH, HEIGHT);
         write_run(
             &run_dir,
             &World::thesis_hallway(),
@@ -81,9 +82,9 @@ fn fixture() -> &'static Fixture {
         let mut config = Config::load(dir.run_toml()).expect("loading the run's run.toml");
         // As the demo fuses a simulated run: its survey, PnP ranges (the area model is the
         // thesis camera's), and the noise the simulator models.
-        config.markers.landmarks = Some(dir.survey_csv());
+        config.markers.landmarks = Some(dir.truth().survey_csv());
         config.markers.range_method = RangeMethod::Pnp;
-        config.noise.landmark_prior_sigma_m = hal::sim::truth::SURVEY_SIGMA_M;
+        config.noise.landmark_prior_sigma_m = sim::truth::SURVEY_SIGMA_M;
         config.noise.bearing_sigma_deg = 0.2;
         config.noise.pnp_range_sigma_m = 0.01;
         let pcap = PcapFile::open(dir.lidar_pcap()).expect("the simulated lidar.pcap");
@@ -453,7 +454,7 @@ fn without_a_landmark_survey_every_marker_is_an_unprimed_landmark() {
 /// Writes the fixture's survey without the markers `drop` into `dir`, returning its path.
 fn survey_without(dir: &Path, drop: impl Fn(u32) -> bool) -> PathBuf {
     let f = fixture();
-    let full = fusion::fuse::survey::read_survey(&RunDir::new(&f.run_dir).survey_csv())
+    let full = fusion::fuse::survey::read_survey(&RunDir::new(&f.run_dir).truth().survey_csv())
         .expect("the simulated survey");
     let mut text = String::from("id,x,y,z\n");
     for m in full.iter().filter(|m| !drop(m.id)) {

@@ -6,8 +6,10 @@
 use fusion::camera::{DecodeParams, Decoder};
 use fusion::markers::{Dictionary, MarkerDetector};
 use hal::ladybug::Mode;
-use hal::sim::camera::{CameraSimConfig, CameraSimulator, SensorModel};
-use hal::sim::{HostTimeline, Pose2, RayCaster, Trajectory, TrajectoryConfig, World};
+use hal::frames::PlanarPose;
+use hal::ladybug::SensorModel;
+use sim::camera::{CameraSimConfig, CameraSimulator};
+use sim::{HostTimeline, RayCaster, Trajectory, TrajectoryConfig, World};
 use opencv::core::Mat;
 
 const W: u32 = 808;
@@ -35,7 +37,7 @@ fn expected_visible(
     world: &World,
     caster: &RayCaster,
     sensor: &SensorModel,
-    pose: Pose2,
+    pose: PlanarPose,
     id: u32,
 ) -> Option<[[f64; 2]; 4]> {
     let m = world.marker(id)?;
@@ -77,7 +79,7 @@ fn every_visible_marker_is_detected_within_a_pixel_of_the_truth() {
     let trajectory = Trajectory::new(&world.path, &TrajectoryConfig::default()).expect("path");
     let first_loop_end = trajectory.loop_boundaries_s()[1];
     let cfg = config::Config::default();
-    let head = fusion::simulation::head_model(&cfg.camera, W, H);
+    let head = rig::head_model(&cfg.camera, W, H);
     let s1 = head.sensors[S1];
     let mut sim = CameraSimulator::new(
         &world,

@@ -7,10 +7,11 @@
 
 pub mod clock_model;
 pub mod dc1394;
+pub mod frames;
+pub mod host_clock;
 pub mod ladybug;
 pub mod pcap;
 pub mod record;
-pub mod sim;
 pub mod source;
 #[cfg(test)]
 mod test_files;

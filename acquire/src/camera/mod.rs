@@ -3,8 +3,9 @@
 //! records.
 //!
 //! Backends (`camera.backend`):
-//! - `simulator`: the hal camera simulator over the default world and trajectory, rendered at
-//!   `camera.sim_width` x `camera.sim_height` ([`sim_head`]), paced in real time;
+//! - `simulator`: the camera simulator over the default world and trajectory, rendered at
+//!   `camera.sim_width` x `camera.sim_height` (`simulated`, only when the daemon is built
+//!   with its `simulator` feature), paced in real time;
 //! - `replay`: the frame store at `camera.replay_path` (a run directory or its `camera/`),
 //!   paced as it was recorded;
 //! - `dc1394`: the Ladybug3 through libdc1394. Without a camera the open fails with the
@@ -16,7 +17,8 @@
 //! [`CameraThread::spawn`].
 
 pub mod replay;
-pub mod sim_head;
+#[cfg(feature = "simulator")]
+pub mod simulated;
 
 use std::error::Error;
 use std::path::{Path, PathBuf};
@@ -34,8 +36,8 @@ use hal::source::{CameraFrameMeta, CameraSource};
 use serde::{Deserialize, Serialize};
 use serde_json::json;
 
-use crate::ipc::clock_service::{ClockFeed, SharedClockModel};
-use crate::ipc::CameraPublisher;
+use crate::publish::clock::{ClockFeed, SharedClockModel};
+use crate::publish::CameraPublisher;
 use crate::lidar::LidarStats;
 use crate::recorder::ActiveRun;
 
@@ -204,7 +206,8 @@ pub fn open_source(
     lidar: Option<Arc<LidarStats>>,
 ) -> Result<(Box<dyn FrameSource>, String), String> {
     match camera.backend {
-        CameraBackend::Simulator => sim_head::paced_simulator(camera)
+        #[cfg(feature = "simulator")]
+        CameraBackend::Simulator => simulated::paced_simulator(camera)
             .map(|s| {
                 let identity = format!(
                     "simulated Ladybug3, six {}x{} sensors",
@@ -213,6 +216,10 @@ pub fn open_source(
                 (Box::new(s) as Box<dyn FrameSource>, identity)
             })
             .map_err(|e| format!("camera.backend = \"simulator\": {e}")),
+        #[cfg(not(feature = "simulator"))]
+        CameraBackend::Simulator => Err("camera.backend = \"simulator\": this daemon was built \
+             without the simulator (the acquire crate's `simulator` feature)"
+            .to_owned()),
         CameraBackend::Replay => {
             let Some(path) = &camera.replay_path else {
                 return Err("camera.backend = \"replay\" needs camera.replay_path".to_owned());
@@ -251,13 +258,7 @@ fn replay_store_dir(path: &Path) -> PathBuf {
 
 fn open_dc1394(camera: &CameraConfig) -> Result<(Box<dyn FrameSource>, String), String> {
     use hal::dc1394::{CaptureSettings, Dc1394Source, JpegQuality};
-    use hal::ladybug::Mode;
-    let mode = match camera.mode {
-        config::VideoMode::Format7_7 => Mode::Jpeg,
-        config::VideoMode::Format7_3 => Mode::JpegHalfHeight,
-        config::VideoMode::Format7_0 => Mode::Raw,
-        config::VideoMode::Format7_2 => Mode::RawHalfHeight,
-    };
+    let mode = rig::video_mode(camera.mode);
     let settings = CaptureSettings {
         guid: camera.guid.map(|g| g.0),
         mode,

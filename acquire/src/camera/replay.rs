@@ -16,11 +16,10 @@ use std::time::{Duration, Instant};
 use config::camera::ReplayAnchor;
 use hal::pcap::{PcapFile, VELODYNE_DATA_PORT};
 use hal::record::frame_store::FrameStoreSource;
-use hal::sim::{PacedCamera, StreamClock};
-use hal::source::{CameraFrameMeta, CameraSource};
+use hal::source::{CameraFrameMeta, CameraSource, PacedCamera, StreamClock};
 
 use super::FrameSource;
-use crate::clock::monotonic_ns;
+use hal::host_clock::monotonic_ns;
 use crate::lidar::LidarStats;
 
 /// A frame-store replay, paced from the daemon's start or from the first LIDAR datagram.

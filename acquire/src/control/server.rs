@@ -19,7 +19,7 @@ use crossbeam_channel::Sender;
 use serde_json::{json, Value};
 
 use super::peer::{Access, Peer};
-use super::Request;
+use contract::control::Request;
 
 /// Mode of the socket file: the daemon's user and its group (the operators).
 pub const SOCKET_MODE: u32 = 0o660;
@@ -262,7 +262,7 @@ mod tests {
                 .send(json!({"ok": true, "status": 1}))
                 .expect("reply");
         });
-        let reply = super::super::client::request(&path, Request::Status, Duration::from_secs(10))
+        let reply = contract::control::client::request(&path, Request::Status, Duration::from_secs(10))
             .expect("reply");
         assert_eq!(reply["status"], 1);
         answer.join().expect("answer");

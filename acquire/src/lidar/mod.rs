@@ -47,12 +47,12 @@ use config::LidarConfig;
 use thiserror::Error;
 
 pub use receiver::MAX_BATCH;
-pub use ring::{PacketConsumer, PacketSlot, ReceivedPacket, SLOT_PAYLOAD_CAPACITY};
+pub use ring::{PacketConsumer, PacketSlot, ReceivedPacket};
 pub use socket::SocketSetup;
 pub use stats::{LidarReceiveSnapshot, LidarStats};
 pub use wake::Waker;
 
-use crate::clock::ClockOffset;
+use hal::host_clock::ClockOffset;
 
 /// Settings of the receive path that `[lidar]` does not (yet) have.
 #[derive(Debug, Clone, PartialEq, Eq)]

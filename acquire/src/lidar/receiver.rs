@@ -30,10 +30,11 @@ use ringbuf::traits::{Observer, Producer};
 use ringbuf::HeapProd;
 use socket2::Socket;
 
-use super::ring::{PacketSlot, SLOT_PAYLOAD_CAPACITY};
+use super::ring::PacketSlot;
+use contract::MAX_DATAGRAM_BYTES;
 use super::stats::{LidarStats, ReceiveCounts};
 use super::wake::WakeWord;
-use crate::clock::{monotonic_ns, realtime_ns, ClockOffset};
+use hal::host_clock::{monotonic_ns, realtime_ns, ClockOffset};
 
 /// Most datagrams one `recvmmsg` may return (the batch option is clamped to this).
 pub const MAX_BATCH: usize = 64;
@@ -43,7 +44,7 @@ pub const MAX_BATCH: usize = 64;
 /// so that never truncates the two that matter.
 const CONTROL_BUFFER_BYTES: usize = 128;
 
-/// How often the wall clock is checked for a step (see [`crate::clock`]).
+/// How often the wall clock is checked for a step (see [`hal::host_clock`]).
 const CLOCK_CHECK_INTERVAL_NS: u64 = 1_000_000_000;
 
 /// How long the thread pauses after a failed receive that is not a timeout, so a broken
@@ -105,7 +106,7 @@ impl MessageHeaders {
             unsafe {
                 *iovecs.add(i) = libc::iovec {
                     iov_base: PacketSlot::payload_buffer(slot).cast(),
-                    iov_len: SLOT_PAYLOAD_CAPACITY,
+                    iov_len: MAX_DATAGRAM_BYTES,
                 };
                 let h = &mut self.headers[i];
                 h.msg_len = 0;
@@ -302,7 +303,7 @@ impl ReceiveThread {
                 // Sensor datagrams before this one: pushed in earlier laps, accepted earlier in
                 // this one, or dropped for a full ring.
                 let sequence = counts.pushed + accepted as u64 + counts.ring_drops;
-                counts.truncated += u64::from(meta.wire_len > SLOT_PAYLOAD_CAPACITY);
+                counts.truncated += u64::from(meta.wire_len > MAX_DATAGRAM_BYTES);
                 if !into_ring {
                     // SAFETY: `target` is an overflow slot of this thread, not otherwise
                     // referenced while the batch is handled.
@@ -469,7 +470,7 @@ mod tests {
             .collect();
         assert_eq!(slots.len(), want.len());
         for (i, (slot, bytes)) in slots.iter().zip(&want).enumerate() {
-            let stored = bytes.len().min(SLOT_PAYLOAD_CAPACITY);
+            let stored = bytes.len().min(MAX_DATAGRAM_BYTES);
             assert_eq!(slot.payload(), &bytes[..stored], "slot {i}");
             assert_eq!(slot.wire_len(), bytes.len());
             assert_eq!(slot.sequence(), i as u64);

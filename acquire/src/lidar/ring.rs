@@ -15,6 +15,7 @@ use std::sync::Arc;
 use std::time::Duration;
 
 use hal::source::{LidarPacketMeta, LidarSource};
+use contract::MAX_DATAGRAM_BYTES;
 use hal::velodyne::{MalformedKind, Packet, PacketError, PAYLOAD_LEN};
 use ringbuf::traits::{Consumer, Observer, Split};
 use ringbuf::{HeapCons, HeapProd, HeapRb};
@@ -22,12 +23,9 @@ use ringbuf::{HeapCons, HeapProd, HeapRb};
 use super::stats::LidarStats;
 use super::wake::{Wake, WakeWord, Waker};
 
-/// Payload bytes a slot holds: 1472 is the largest UDP payload one standard 1500-byte
-/// Ethernet frame carries, so anything the sensor can send unfragmented fits (a data packet
-/// is 1206 bytes); longer datagrams are stored cut and flagged.
-pub const SLOT_PAYLOAD_CAPACITY: usize = 1472;
-
-const _: () = assert!(SLOT_PAYLOAD_CAPACITY >= PAYLOAD_LEN);
+// A slot holds the largest datagram a LIDAR batch carries (the contract's limit); longer
+// datagrams are stored cut and flagged.
+const _: () = assert!(MAX_DATAGRAM_BYTES >= PAYLOAD_LEN);
 
 /// One received datagram and what the receive thread knew about it.
 #[derive(Clone, Copy)]
@@ -39,7 +37,7 @@ pub struct PacketSlot {
     source: SocketAddrV4,
     wire_len: u32,
     len: u16,
-    bytes: [u8; SLOT_PAYLOAD_CAPACITY],
+    bytes: [u8; MAX_DATAGRAM_BYTES],
 }
 
 impl PacketSlot {
@@ -52,10 +50,10 @@ impl PacketSlot {
         source: SocketAddrV4::new(Ipv4Addr::UNSPECIFIED, 0),
         wire_len: 0,
         len: 0,
-        bytes: [0; SLOT_PAYLOAD_CAPACITY],
+        bytes: [0; MAX_DATAGRAM_BYTES],
     };
 
-    /// The stored payload: the whole datagram, or its first [`SLOT_PAYLOAD_CAPACITY`] bytes
+    /// The stored payload: the whole datagram, or its first [`MAX_DATAGRAM_BYTES`] bytes
     /// when it was longer ([`PacketSlot::is_truncated`]).
     #[inline]
     pub fn payload(&self) -> &[u8] {
@@ -126,7 +124,7 @@ impl PacketSlot {
         sequence: u64,
         kernel_drops: u64,
     ) {
-        self.len = wire_len.min(SLOT_PAYLOAD_CAPACITY) as u16;
+        self.len = wire_len.min(MAX_DATAGRAM_BYTES) as u16;
         self.wire_len = u32::try_from(wire_len).unwrap_or(u32::MAX);
         self.kernel_realtime_ns = kernel_realtime_ns;
         self.t_host_ns = t_host_ns;
@@ -139,7 +137,7 @@ impl PacketSlot {
     /// thread, after dropping a datagram from a foreign source in the middle of a batch).
     #[inline]
     pub(crate) fn copy_payload_from(&mut self, from: &PacketSlot, len: usize) {
-        let len = len.min(SLOT_PAYLOAD_CAPACITY);
+        let len = len.min(MAX_DATAGRAM_BYTES);
         self.bytes[..len].copy_from_slice(&from.bytes[..len]);
     }
 }

@@ -103,7 +103,7 @@ pub(crate) fn open(
         .map_err(fail("setting SO_RCVBUF"))?;
     // Kernel receive stamps: the moment the datagram reached the host, not the later moment
     // this thread got to it (38 us median but 4 ms at p99 here). CLOCK_REALTIME only; see
-    // crate::clock for the mapping onto the host timeline.
+    // hal::host_clock for the mapping onto the host timeline.
     setsockopt(&socket, sockopt::ReceiveTimestampns, &true)
         .map_err(io::Error::from)
         .map_err(fail("enabling SO_TIMESTAMPNS"))?;

@@ -15,7 +15,7 @@ use hal::velodyne::MalformedKind;
 use serde::{Deserialize, Serialize};
 
 use super::socket::SocketSetup;
-use crate::clock::ClockOffset;
+use hal::host_clock::ClockOffset;
 
 /// What the receive thread counts, kept in plain integers on that thread and published with
 /// [`LidarStats::publish_receive`].

@@ -21,7 +21,7 @@ use std::sync::Mutex;
 
 use serde_json::{Map, Value};
 
-use crate::clock::{monotonic_ns, realtime_ns};
+use hal::host_clock::{monotonic_ns, realtime_ns};
 
 /// While recording, each sensor's clock model is logged at least this often.
 pub const CLOCK_EVENT_INTERVAL: std::time::Duration = std::time::Duration::from_secs(10);

@@ -32,8 +32,8 @@ use serde::{Deserialize, Serialize};
 use serde_json::json;
 
 use super::{pcap_tail, ActiveRun};
-use crate::ipc::clock_service::{ClockFeed, SharedClockModel};
-use crate::ipc::LidarPublisher;
+use crate::publish::clock::{ClockFeed, SharedClockModel};
+use crate::publish::LidarPublisher;
 use crate::lidar::{PacketConsumer, PacketSlot, Waker};
 
 /// Longest the thread sleeps without a datagram or a command: a lap of its loop (one

@@ -36,7 +36,7 @@ use std::sync::atomic::{AtomicBool, AtomicU64, Ordering};
 use std::sync::Mutex;
 
 use hal::record::frame_store;
-use hal::sim::run_dir::RunDir;
+use hal::record::RunDir;
 use serde::{Deserialize, Serialize};
 
 use self::events::EventLog;

@@ -17,9 +17,7 @@
 //!   last entry, libdc1394's k = 0, top-left). It is fixed here; the colour layout of the
 //!   resulting mosaic is [`DecodeParams::bayer`] (default RGGB, the ROS driver's reading).
 
-use std::fmt;
-use std::str::FromStr;
-
+pub use hal::ladybug::BayerPattern;
 use hal::ladybug::frame::Frame;
 use hal::ladybug::raw::RawFrame;
 use hal::ladybug::{ErrorKind, FrameError, Mode, PLANES, SENSORS};
@@ -27,80 +25,14 @@ use opencv::core::{Mat, Scalar, CV_8UC1};
 use opencv::prelude::*;
 use opencv::{imgcodecs, imgproc};
 
-/// Colour filter layout of a reassembled mosaic, its top-left 2x2 cell read row by row.
-#[derive(Debug, Clone, Copy, PartialEq, Eq, Hash, Default)]
-pub enum BayerPattern {
-    /// R G / G B.
-    #[default]
-    Rggb,
-    /// G R / B G.
-    Grbg,
-    /// G B / R G.
-    Gbrg,
-    /// B G / G R.
-    Bggr,
-}
-
-impl BayerPattern {
-    /// Every pattern.
-    pub const ALL: [BayerPattern; 4] = [
-        BayerPattern::Rggb,
-        BayerPattern::Grbg,
-        BayerPattern::Gbrg,
-        BayerPattern::Bggr,
-    ];
-
-    /// The OpenCV conversion code to BGR (OpenCV 4's standard-named aliases).
-    pub const fn to_bgr_code(self) -> i32 {
-        match self {
-            BayerPattern::Rggb => imgproc::COLOR_BayerRGGB2BGR,
-            BayerPattern::Grbg => imgproc::COLOR_BayerGRBG2BGR,
-            BayerPattern::Gbrg => imgproc::COLOR_BayerGBRG2BGR,
-            BayerPattern::Bggr => imgproc::COLOR_BayerBGGR2BGR,
-        }
-    }
-
-    /// The BGR channel index (0 blue, 1 green, 2 red) sampled at mosaic pixel (`row`, `col`).
-    pub const fn channel_at(self, row: usize, col: usize) -> usize {
-        const B: usize = 0;
-        const G: usize = 1;
-        const R: usize = 2;
-        let cell = [
-            [[R, G], [G, B]],
-            [[G, R], [B, G]],
-            [[G, B], [R, G]],
-            [[B, G], [G, R]],
-        ];
-        cell[self as usize][row % 2][col % 2]
-    }
-
-    /// The name used in configuration and on the command line (`"rggb"`).
-    pub const fn as_str(self) -> &'static str {
-        match self {
-            BayerPattern::Rggb => "rggb",
-            BayerPattern::Grbg => "grbg",
-            BayerPattern::Gbrg => "gbrg",
-            BayerPattern::Bggr => "bggr",
-        }
-    }
-}
-
-impl fmt::Display for BayerPattern {
-    fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
-        f.write_str(self.as_str())
-    }
-}
-
-impl FromStr for BayerPattern {
-    type Err = String;
-
-    fn from_str(s: &str) -> Result<BayerPattern, String> {
-        BayerPattern::ALL
-            .into_iter()
-            .find(|p| p.as_str().eq_ignore_ascii_case(s.trim()))
-            .ok_or_else(|| {
-                format!("unknown Bayer pattern {s:?} (expected rggb, grbg, gbrg or bggr)")
-            })
+/// The OpenCV conversion code from a mosaic of `pattern` to BGR (OpenCV 4's standard-named
+/// aliases).
+pub const fn bgr_conversion_code(pattern: BayerPattern) -> i32 {
+    match pattern {
+        BayerPattern::Rggb => imgproc::COLOR_BayerRGGB2BGR,
+        BayerPattern::Grbg => imgproc::COLOR_BayerGRBG2BGR,
+        BayerPattern::Gbrg => imgproc::COLOR_BayerGBRG2BGR,
+        BayerPattern::Bggr => imgproc::COLOR_BayerBGGR2BGR,
     }
 }
 
@@ -120,6 +52,22 @@ pub struct DecodeParams {
     /// rendered at a reduced resolution, `sim run --resolution`); `None` = the mode's size,
     /// which is all a real Ladybug3 sends.
     pub plane_size: Option<(usize, usize)>,
+}
+
+impl DecodeParams {
+    /// How to decode the frames of a camera configured as `camera`: its buffer order and
+    /// Bayer layout, and for a reduced-resolution simulated run (sensor images smaller than
+    /// the Ladybug3's 1616x1232) the plane size its images have.
+    pub fn configured(camera: &config::camera::CameraConfig) -> DecodeParams {
+        let s0 = camera.sensors.get(config::camera::SensorId::S0);
+        let (w, h) = (s0.width as usize, s0.height as usize);
+        DecodeParams {
+            buffer_index: camera.sensor_buffer_index,
+            bayer: rig::bayer_pattern(camera.bayer_order),
+            plane_size: ((w, h) != (hal::ladybug::SENSOR_WIDTH, hal::ladybug::SENSOR_HEIGHT))
+                .then_some((w / 2, h / 2)),
+        }
+    }
 }
 
 impl Default for DecodeParams {
@@ -422,7 +370,7 @@ impl Decoder {
         sensor: usize,
         out: &mut Mat,
     ) -> Result<(), DecodeError> {
-        let code = self.params.bayer.to_bgr_code();
+        let code = bgr_conversion_code(self.params.bayer);
         let mosaic = self.mosaic(bytes, mode, sensor)?;
         imgproc::cvt_color(mosaic, out, code, 0).cv("cvtColor(Bayer -> BGR)")
     }

@@ -4,34 +4,13 @@
 
 use std::path::Path;
 
-use config::camera::{BayerOrder, SensorId};
 use opencv::core::Mat;
 
 use super::colmap::image_name;
 use super::ExportError;
 use crate::camera::decode::encode_jpeg;
-use crate::camera::{BayerPattern, DecodeParams, Decoder};
+use crate::camera::{DecodeParams, Decoder};
 use crate::database::TaggedFrame;
-
-/// How to cut sensor images out of this run's frames: the Bayer layout and buffer order of
-/// the configuration the run was fused with, and for a reduced-resolution simulated run the
-/// plane size it recorded (as `truthcart camera extract` does).
-pub fn decode_params(cart: &config::Config) -> DecodeParams {
-    let bayer = match cart.camera.bayer_order {
-        BayerOrder::Rggb => BayerPattern::Rggb,
-        BayerOrder::Grbg => BayerPattern::Grbg,
-        BayerOrder::Gbrg => BayerPattern::Gbrg,
-        BayerOrder::Bggr => BayerPattern::Bggr,
-    };
-    let s0 = cart.camera.sensors.get(SensorId::S0);
-    let (w, h) = (s0.width as usize, s0.height as usize);
-    DecodeParams {
-        buffer_index: cart.camera.sensor_buffer_index,
-        bayer,
-        plane_size: ((w, h) != (hal::ladybug::SENSOR_WIDTH, hal::ladybug::SENSOR_HEIGHT))
-            .then_some((w / 2, h / 2)),
-    }
-}
 
 /// Writes one JPEG per tagged frame into `dir` from the frame store in `run_dir/camera`;
 /// returns the number written.

@@ -1,11 +1,11 @@
 //! A platform pose as the six sensors' poses (DESIGN.md, "Geo-tagging"):
 //! C = R_E_P * R_P_Sk, V = V_P + R_E_P * t_P_Sk, with the platform origin at its mounting
-//! height above the floor of E. The composition is the camera simulator's own
-//! (`SensorModel::pose_in_e`), from the same configuration, so a simulated run round-trips
-//! the frame conventions exactly.
+//! height above the floor of E. The composition is the head model's
+//! ([`SensorModel::pose_in_e`]), the same the simulator renders through, from the same
+//! configuration, so a simulated run round-trips the frame conventions exactly.
 
 use hal::ladybug::SENSORS;
-use hal::sim::camera::SensorModel;
+use hal::ladybug::SensorModel;
 use nalgebra::{Matrix3, Rotation3, UnitQuaternion};
 
 use crate::smoother::se2::Pose2;
@@ -33,11 +33,7 @@ impl Rig {
     pub fn sensor_pose(&self, sensor: usize, pose: &Pose2) -> Option<SensorPose> {
         let s = self.sensors.get(sensor)?;
         let (r, centre) = s.pose_in_e(
-            hal::sim::Pose2 {
-                x_m: pose.x,
-                y_m: pose.y,
-                yaw_rad: pose.theta,
-            },
+            pose.planar(),
             self.platform_z_m,
         );
         let m = Matrix3::from_fn(|i, j| r[i][j]);

@@ -9,8 +9,8 @@ use std::sync::atomic::{AtomicBool, Ordering};
 use std::sync::Arc;
 use std::time::{Duration, Instant};
 
-use acquire::control::{client, Request};
-use acquire::ipc::{CameraSubscriber, IpcError, LidarSubscriber, SubscriberCounts, Wake};
+use contract::control::{client, Request};
+use contract::{CameraSubscriber, IpcError, LidarSubscriber, SubscriberCounts, Wake};
 use config::Config;
 use hal::source::CameraFrameMeta;
 

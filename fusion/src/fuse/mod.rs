@@ -21,7 +21,6 @@ pub mod run;
 pub mod setup;
 pub mod store;
 pub mod survey;
-pub mod truth;
 
 pub use run::{
     FrameRecord, FuseError, FuseSetup, FusionRun, GapKind, GapRecord, KeyframeRecord, PoseRecord,

@@ -27,7 +27,7 @@ use super::lidar::LidarFront;
 
 /// The Ladybug3's delay from exposure to host arrival: sensor readout plus the frame's bytes
 /// crossing the IEEE-1394b bus (S800 isochronous payload, ~80 MB/s). The same figures the
-/// simulator models (`hal::sim::camera::clock`); on the cart the live dc1394 backend can
+/// simulator models (`sim::camera::clock`); on the cart the live dc1394 backend can
 /// measure it from the frame's cycle-time stamp against the host's cycle timer.
 pub const READOUT_S: f64 = 0.004;
 /// Bytes per second of the bus (see [`READOUT_S`]).

@@ -2,13 +2,13 @@
 
 use std::path::{Path, PathBuf};
 
-use config::camera::{BayerOrder, SensorId};
+use config::camera::SensorId;
 use config::markers::{RangeMethod, UnknownIds};
 use config::noise::RobustKernel;
 use config::Config;
 use hal::velodyne::Calibration;
 
-use crate::camera::{BayerPattern, DecodeParams};
+use crate::camera::DecodeParams;
 use crate::markers::{Dictionary, MeasureConfig};
 use crate::odometry::OdometryConfig;
 use crate::smoother::isam::IsamParams;
@@ -77,21 +77,10 @@ pub fn setup_from_config(cfg: &Config, base: &Path) -> Result<Setup, SetupError>
     let s0 = cfg.camera.sensors.get(SensorId::S0);
     let (w, h) = (s0.width, s0.height);
     let rig = Rig {
-        sensors: crate::simulation::head_model(&cfg.camera, w, h).sensors,
+        sensors: rig::head_model(&cfg.camera, w, h).sensors,
         platform_z_m: f.platform_height_m,
     };
-    let full =
-        (w as usize, h as usize) == (hal::ladybug::SENSOR_WIDTH, hal::ladybug::SENSOR_HEIGHT);
-    let params = DecodeParams {
-        buffer_index: cfg.camera.sensor_buffer_index,
-        bayer: match cfg.camera.bayer_order {
-            BayerOrder::Rggb => BayerPattern::Rggb,
-            BayerOrder::Grbg => BayerPattern::Grbg,
-            BayerOrder::Gbrg => BayerPattern::Gbrg,
-            BayerOrder::Bggr => BayerPattern::Bggr,
-        },
-        plane_size: (!full).then_some((w as usize / 2, h as usize / 2)),
-    };
+    let params = DecodeParams::configured(&cfg.camera);
     let m = &cfg.markers;
     // The config crate spells dictionaries as OpenCV's names, which `Dictionary` parses.
     let name = serde_json::to_value(m.dictionary)

@@ -19,7 +19,7 @@
 //! detection of a few markers).
 
 use config::markers::{RangeMethod, RangeModel};
-use hal::sim::camera::SensorModel;
+use hal::ladybug::SensorModel;
 use opencv::calib3d;
 use opencv::core::{Mat, Point2d, Point3d, Vector, CV_64F};
 use opencv::prelude::*;
@@ -212,12 +212,12 @@ fn norm(v: [f64; 3]) -> f64 {
 #[cfg(test)]
 mod tests {
     use super::*;
-    use hal::sim::Pose2;
+    use hal::frames::PlanarPose;
 
     /// s1's geometry from the default config, at 808x616.
     fn s1() -> SensorModel {
         let cfg = config::Config::default();
-        crate::simulation::head_model(&cfg.camera, 808, 616).sensors[1]
+        rig::head_model(&cfg.camera, 808, 616).sensors[1]
     }
 
     /// Projects a marker of side `side` centred at `centre_p` (platform frame), facing the
@@ -238,7 +238,7 @@ mod tests {
             ]
         };
         let corners_p = [at(-h, h), at(h, h), at(h, -h), at(-h, -h)];
-        let pose = Pose2 {
+        let pose = PlanarPose {
             x_m: 0.0,
             y_m: 0.0,
             yaw_rad: 0.0,

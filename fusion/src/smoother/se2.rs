@@ -16,16 +16,7 @@ pub type Point2 = Vector2<f64>;
 /// series are used instead, exact to well below f64 precision there (next term ~ θ⁶).
 const SMALL_ANGLE_RAD: f64 = 1e-4;
 
-/// Wraps an angle into (-π, π].
-pub fn wrap_angle(theta: f64) -> f64 {
-    // atan2 of (sin, cos) is exact on the principal branch and cheap enough for residuals.
-    let w = theta.sin().atan2(theta.cos());
-    if w <= -std::f64::consts::PI {
-        w + 2.0 * std::f64::consts::PI
-    } else {
-        w
-    }
-}
+pub use hal::frames::wrap_angle;
 
 /// A planar pose: a rotation by `theta` followed by a translation `(x, y)`, as a map from the
 /// pose's own frame into the world frame.
@@ -50,6 +41,15 @@ impl Pose2 {
             x,
             y,
             theta: wrap_angle(theta),
+        }
+    }
+
+    /// The plain pose in E the hardware models take ([`hal::frames::PlanarPose`]).
+    pub fn planar(&self) -> hal::frames::PlanarPose {
+        hal::frames::PlanarPose {
+            x_m: self.x,
+            y_m: self.y,
+            yaw_rad: self.theta,
         }
     }
 

@@ -19,7 +19,7 @@ use crate::ladybug::cycle_time::HostClockSample;
 use crate::ladybug::CycleTime;
 use crate::source::camera::{copy_frame, CameraFrameMeta, CameraSource};
 
-use super::fd::realtime_to_monotonic;
+use crate::host_clock::realtime_to_monotonic;
 
 /// The host time (CLOCK_MONOTONIC ns) of a frame, from what the capture path knows right
 /// after dequeuing it:
@@ -81,12 +81,12 @@ pub use live::Dc1394Source;
 mod live {
     use super::*;
     use crate::dc1394::camera::{Capture, Context};
-    use crate::dc1394::fd::{monotonic_ns, realtime_ns};
+    use crate::host_clock::{monotonic_ns, realtime_ns};
     use crate::dc1394::info::{CameraDescription, Format7Setup};
     use crate::dc1394::settings::CaptureSettings;
     use crate::dc1394::Error;
     use crate::ladybug::frame::Frame;
-    use crate::ladybug::replay::frame_meta_fields;
+    use crate::ladybug::frame_meta_fields;
     use crate::ladybug::sequence::SequenceTracker;
     use crate::ladybug::Mode;
 

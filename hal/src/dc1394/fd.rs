@@ -1,5 +1,6 @@
-//! Waiting on a file descriptor with a deadline, and the host clocks: the two pieces of the
-//! capture path that talk to the kernel directly rather than through libdc1394.
+//! Waiting on a file descriptor with a deadline: the piece of the capture path that talks to
+//! the kernel directly rather than through libdc1394 (the host clocks are
+//! [`crate::host_clock`]).
 
 use std::io;
 use std::os::raw::c_int;
@@ -55,37 +56,6 @@ pub fn wait_readable(fd: c_int, timeout: Duration) -> io::Result<bool> {
     }
 }
 
-fn clock_ns(clock: libc::clockid_t) -> u64 {
-    let mut ts = libc::timespec {
-        tv_sec: 0,
-        tv_nsec: 0,
-    };
-    // SAFETY: `ts` is a valid timespec to write into; CLOCK_MONOTONIC and CLOCK_REALTIME
-    // always exist on Linux, so the call cannot fail with these ids.
-    let rc = unsafe { libc::clock_gettime(clock, &mut ts) };
-    debug_assert_eq!(rc, 0);
-    ts.tv_sec as u64 * 1_000_000_000 + ts.tv_nsec as u64
-}
-
-/// CLOCK_MONOTONIC, ns: the host timeline every truthcart sensor is stamped on.
-pub fn monotonic_ns() -> u64 {
-    clock_ns(libc::CLOCK_MONOTONIC)
-}
-
-/// CLOCK_REALTIME, ns.
-pub fn realtime_ns() -> u64 {
-    clock_ns(libc::CLOCK_REALTIME)
-}
-
-/// Converts a wall-clock instant (`CLOCK_REALTIME` ns, as libdc1394's `local_time` and
-/// `frame->timestamp` are, in microseconds) to CLOCK_MONOTONIC, using a pair of clock
-/// readings taken together "now". Only the short difference `real_now - real_then` is used,
-/// so a wall-clock step between unrelated frames does not leak into the timeline; a
-/// `real_then` in the future (a step backwards) counts as "now".
-pub const fn realtime_to_monotonic(real_then_ns: u64, real_now_ns: u64, mono_now_ns: u64) -> u64 {
-    mono_now_ns.saturating_sub(real_now_ns.saturating_sub(real_then_ns))
-}
-
 #[cfg(test)]
 mod tests {
     use super::*;
@@ -123,14 +93,5 @@ mod tests {
         let e = wait_readable(r.as_raw_fd(), Duration::from_secs(5));
         // Linux reports POLLHUP alone on a drained pipe whose writer closed.
         assert!(e.is_err(), "{e:?}");
-    }
-
-    #[test]
-    fn realtime_instants_map_onto_the_monotonic_clock() {
-        assert_eq!(realtime_to_monotonic(1_000, 1_500, 10_000), 9_500);
-        // A wall clock stepped backwards: the instant counts as now.
-        assert_eq!(realtime_to_monotonic(2_000, 1_500, 10_000), 10_000);
-        let (m1, r, m2) = (monotonic_ns(), realtime_ns(), monotonic_ns());
-        assert!(m1 <= m2 && r > 1_600_000_000_000_000_000);
     }
 }

@@ -1,5 +1,5 @@
-//! The FLIR (Point Grey) Ladybug3 spherical camera's bytes: its frame layouts, its clock and
-//! the files its frames are recorded in.
+//! The FLIR (Point Grey) Ladybug3 spherical camera: its frame layouts, its clock, the files its
+//! frames are recorded in, and the head's camera model.
 //!
 //! - [`frame`]: the JPEG frame (Format7 modes 7 and 3): a 1 KiB header with the embedded
 //!   IEEE-1394 cycle-time stamp, the image-info block (0xCAFEBABE) and a 24-entry table of
@@ -9,8 +9,10 @@
 //! - [`cycle_time`]: the 1394 cycle-time register format and its mapping to host time.
 //! - [`pgr`]: the vendor SDK's `.pgr` stream files (reader and a matching writer).
 //! - [`frame_file`]: one frame per file, as libdc1394's `examples/ladybug.c` writes them.
-//! - [`replay`]: camera sources replaying those recordings; [`sequence`]: dropped-frame
+//! - [`file_source`]: camera sources over those recordings; [`sequence`]: dropped-frame
 //!   detection from the sequence id.
+//! - [`head`]: the head as a camera model: each sensor's [`lens`] and mounting, the buffer
+//!   order, the Bayer layout ([`HeadModel`]).
 //! - [`jpeg`]: just enough JPEG marker parsing to check a plane and read its size without
 //!   decoding it (decoding is the fusion crate's job, never the acquisition hot path's).
 //!
@@ -22,11 +24,13 @@
 
 pub mod cycle_time;
 pub mod frame;
+pub mod file_source;
 pub mod frame_file;
+pub mod head;
 pub mod jpeg;
+pub mod lens;
 pub mod pgr;
 pub mod raw;
-pub mod replay;
 pub mod sequence;
 
 use std::fmt;
@@ -34,6 +38,8 @@ use std::str::FromStr;
 
 pub use cycle_time::CycleTime;
 pub use frame::{Entry, Frame, FrameError, ImageInfo, Repr};
+pub use head::{BayerCells, BayerPattern, HeadModel, SensorModel};
+pub use lens::Lens;
 pub use raw::{RawFrame, RawMode};
 
 /// Sensors in a Ladybug3 head (five around the horizon, one looking up).
@@ -304,6 +310,34 @@ impl fmt::Display for ErrorCounts {
             f.write_str("none")?;
         }
         Ok(())
+    }
+}
+
+/// The metadata the frame's own bytes give: cycle-time stamp, sequence id, and the image-info
+/// time (ns since the Unix epoch) when valid.
+pub fn frame_meta_fields(
+    bytes: &[u8],
+    mode: Mode,
+) -> (Option<CycleTime>, Option<u32>, Option<u64>) {
+    match mode.raw() {
+        None => {
+            let f = frame::Frame::new_unchecked(bytes);
+            if f.check_len().is_err() {
+                return (None, None, None);
+            }
+            (
+                f.cycle_time(),
+                Some(f.sequence_id()),
+                f.image_info().unix_time_ns(),
+            )
+        }
+        Some(raw) => {
+            let f = raw::RawFrame::new_unchecked(bytes, raw);
+            if f.check_len().is_err() {
+                return (None, None, None);
+            }
+            (f.cycle_time(), None, None)
+        }
     }
 }
 

@@ -7,21 +7,21 @@
 //!   [`UdpDatagram`]s, counting everything it skips in [`PcapStats`].
 //! - [`writer`]: [`PcapWriter`] records payloads as classic pcap with synthesized headers,
 //!   buffered, with explicit flush and fsync.
-//! - [`replay`]: [`PcapLidarSource`] replays a capture's datagrams to one port.
+//! - [`source`]: [`PcapLidarSource`], a capture's datagrams to one port as a LIDAR source.
 //!
 //! The pcap and pcapng containers themselves are parsed and written by the `pcap-file`
 //! crate; the modules say where and why they step around it.
 
 pub mod framing;
 pub mod reader;
-pub mod replay;
+pub mod source;
 pub mod writer;
 
 pub use framing::{FrameError, MacAddr, UdpFrameRepr};
 pub use reader::{
     CaptureFormat, CaptureReader, LinkType, PcapFile, PcapReadError, PcapStats, UdpDatagram,
 };
-pub use replay::PcapLidarSource;
+pub use source::PcapLidarSource;
 pub use writer::{PcapWriteError, PcapWriter, PcapWriterOptions, TimestampResolution};
 
 /// UDP port a Velodyne sends its data packets to.

@@ -5,7 +5,10 @@
 //!   checksummed frame records plus an index that can always be rebuilt from it: written by
 //!   [`FrameStoreWriter`], read in place by [`FrameStore`], repaired after a crash by
 //!   [`frame_store::recover`], replayed as a camera by [`FrameStoreSource`].
+//! - [`run_dir`]: the layout of a run directory, every file a run holds ([`RunDir`]).
 
 pub mod frame_store;
+pub mod run_dir;
 
 pub use frame_store::{FrameStore, FrameStoreError, FrameStoreSource, FrameStoreWriter};
+pub use run_dir::{RunDir, TruthDir};

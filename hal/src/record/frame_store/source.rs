@@ -10,7 +10,7 @@ use crate::source::camera::{copy_frame, CameraFrameMeta, CameraSource};
 /// metadata (host time, cycle-time stamp, sequence id, mode, dropped). It does not pace: the
 /// caller does.
 ///
-/// Like the other replays ([`crate::ladybug::replay`]), a damaged frame (a CRC mismatch, a
+/// Like the other replays ([`crate::ladybug::file_source`]), a damaged frame (a CRC mismatch, a
 /// record that disagrees with the index) is skipped, logged, counted
 /// ([`FrameStoreSource::damaged`]) and added to the next frame's `dropped`.
 #[derive(Debug)]

@@ -1,0 +1,113 @@
+//! `truthcart export RUN_DIR --format tum|colmap|csv --out DIR`: a run's geo-tagged image
+//! database (`RUN_DIR/fusion.sqlite`) in a format other tools read.
+
+use std::path::PathBuf;
+use std::process::ExitCode;
+
+use anyhow::{bail, Context};
+use clap::ValueEnum;
+use fusion::database::{Database, Source, FILE_NAME};
+use fusion::export::{choose_source, colmap, csv, images, tum};
+
+/// Export format.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, ValueEnum)]
+pub enum FormatArg {
+    /// `platform.tum`: the platform trajectory (t x y z qx qy qz qw), for evo.
+    Tum,
+    /// COLMAP text model: cameras.txt, images.txt, points3D.txt (and the JPEGs with --images).
+    Colmap,
+    /// `frames.csv`: every geo-tagged sensor image.
+    Csv,
+}
+
+/// Which estimate to export.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, ValueEnum)]
+pub enum SourceArg {
+    /// The end-of-run batch pass.
+    Final,
+    /// The incremental smoother's tags written while driving.
+    Online,
+}
+
+/// `truthcart export ...`
+#[derive(Debug, clap::Args)]
+pub struct ExportArgs {
+    /// The run directory (holding fusion.sqlite and camera/).
+    run_dir: PathBuf,
+    /// Output format.
+    #[arg(long, value_enum)]
+    format: FormatArg,
+    /// Output directory (created if missing).
+    #[arg(long)]
+    out: PathBuf,
+    /// Estimate to export (default: final where the end-of-run pass wrote it, else online).
+    #[arg(long, value_enum)]
+    source: Option<SourceArg>,
+    /// With --format colmap: also write every image the model names, from the frame store.
+    #[arg(long)]
+    images: bool,
+    /// JPEG quality of --images, percent.
+    #[arg(long, default_value_t = 95, value_parser = clap::value_parser!(u8).range(1..=100))]
+    quality: u8,
+}
+
+pub fn run(args: ExportArgs) -> anyhow::Result<ExitCode> {
+    if args.images && args.format != FormatArg::Colmap {
+        bail!("--images goes with --format colmap (the model names the images)");
+    }
+    let db = Database::open(&args.run_dir.join(FILE_NAME))?;
+    let source = choose_source(
+        &db,
+        args.source.map(|s| match s {
+            SourceArg::Final => Source::Final,
+            SourceArg::Online => Source::Online,
+        }),
+    )?;
+    std::fs::create_dir_all(&args.out)
+        .with_context(|| format!("creating {}", args.out.display()))?;
+    let out = args.out.display();
+    match args.format {
+        FormatArg::Tum => {
+            let poses = db.platform_poses(source)?;
+            let height = db
+                .meta("platform_height_m")?
+                .and_then(|v| v.parse::<f64>().ok())
+                .unwrap_or(0.0);
+            let n = tum::export(&args.out, &poses, height)?;
+            println!(
+                "{n} platform poses (source: {source}) -> {out}/{}",
+                tum::FILE_NAME
+            );
+        }
+        FormatArg::Csv => {
+            let frames = db.tagged_frames(source)?;
+            let n = csv::export(&args.out, &frames, source)?;
+            println!(
+                "{n} geo-tagged images (source: {source}) -> {out}/{}",
+                csv::FILE_NAME
+            );
+        }
+        FormatArg::Colmap => {
+            let frames = db.tagged_frames(source)?;
+            let s = colmap::export(&db, source, &frames, &args.out)?;
+            println!(
+                "COLMAP model (source: {source}): {} cameras, {} images, {} points -> {out}",
+                s.cameras, s.images, s.points
+            );
+            if args.images {
+                let toml = db.meta("config_toml")?.unwrap_or_default();
+                let cart = config::Config::from_toml_str(&toml, "run_meta.config_toml")
+                    .map_err(|e| anyhow::anyhow!("the run's configuration: {e}"))?;
+                let n = images::export(
+                    &args.run_dir,
+                    &frames,
+                    fusion::camera::DecodeParams::configured(&cart.camera),
+                    args.quality,
+                    &args.out,
+                )?;
+                println!("{n} images -> {out}/s*/");
+            }
+        }
+    }
+    Ok(ExitCode::SUCCESS)
+}

@@ -1,0 +1,339 @@
+//! `truthcart sim`: the simulated building, cart run and sensors (the sim crate).
+
+use std::net::SocketAddr;
+use std::path::PathBuf;
+use std::process::ExitCode;
+
+use anyhow::{bail, Context};
+use clap::Subcommand;
+use hal::pcap::{PcapLidarSource, VELODYNE_DATA_PORT};
+use hal::record::RunDir;
+use hal::source::{stream_lidar, StreamConfig};
+use ::sim::{write_run, SimRunConfig, World};
+use hal::velodyne::Calibration;
+
+/// `truthcart sim ...`
+#[derive(Debug, Subcommand)]
+pub enum SimCommand {
+    /// Write the default world (the thesis hallway loop) as a world file to edit.
+    World {
+        /// The world file (TOML) to write.
+        #[arg(long)]
+        out: PathBuf,
+    },
+    /// Simulate a run and write it as a run directory: lidar.pcap, camera/ (the frame
+    /// store), run.toml, sim.toml and truth/ (platform.tum, landmarks.csv, survey.csv,
+    /// world.toml, camera_frames.csv).
+    Run {
+        /// The run directory to write (created if needed).
+        #[arg(long)]
+        out: PathBuf,
+        /// Counter-clockwise loops of the path.
+        #[arg(long, default_value_t = 3)]
+        loops: u32,
+        /// Simulate only the first this many seconds of the run.
+        #[arg(long)]
+        seconds: Option<f64>,
+        /// Run seed: the same seed writes the same bytes.
+        #[arg(long, default_value_t = 1)]
+        seed: u64,
+        /// World file (default: the thesis hallway loop).
+        #[arg(long)]
+        world: Option<PathBuf>,
+        /// LIDAR calibration to simulate and stream (db.xml or ROS YAML; default: the bundled
+        /// HDL-64E S2.1 unit).
+        #[arg(long)]
+        calibration: Option<PathBuf>,
+        /// Camera image size WIDTHxHEIGHT per sensor (the intrinsics are scaled to it, and
+        /// run.toml records the scaled ones).
+        #[arg(long, default_value = "1616x1232", value_parser = parse_resolution)]
+        resolution: (u32, u32),
+        /// Simulate the LIDAR only (no camera frames).
+        #[arg(long)]
+        lidar_only: bool,
+        /// Cart configuration to simulate (sensor intrinsics and extrinsics; default: the
+        /// built-in one).
+        #[arg(long)]
+        config: Option<PathBuf>,
+    },
+    /// Thesis experiment 1: render one centred marker head-on at known distances and write
+    /// the images and, per marker size, `range.csv` (`distance_m,area_px`, the detected
+    /// marker's area) and `images.csv` (`image,distance_m`), for range-model calibration.
+    MarkerRange {
+        /// Output directory (one subdirectory per marker size).
+        #[arg(long)]
+        out: PathBuf,
+        /// Marker sizes (side of the black square), metres.
+        #[arg(long, value_delimiter = ',', default_value = "0.082,0.055")]
+        sizes: Vec<f64>,
+        /// Distances from the sensor's optical centre to the marker, metres.
+        #[arg(
+            long,
+            value_delimiter = ',',
+            default_value = "0.5,0.75,1.0,1.25,1.5,1.75,2.0,2.5,3.0,3.5,4.0"
+        )]
+        distances: Vec<f64>,
+        /// Image size WIDTHxHEIGHT (the sensor's intrinsics are scaled to it).
+        #[arg(long, default_value = "1616x1232", value_parser = parse_resolution)]
+        resolution: (u32, u32),
+        /// The sensor imaging the marker.
+        #[arg(long, default_value = "s1", value_parser = parse_sensor)]
+        sensor: config::camera::SensorId,
+        /// Marker id (6x6_250).
+        #[arg(long, default_value_t = 1)]
+        id: u32,
+        /// Cart configuration whose camera intrinsics to use (default: the built-in one).
+        #[arg(long)]
+        config: Option<PathBuf>,
+    },
+    /// Send a run's LIDAR packets as real UDP datagrams, at the pace they were recorded (or
+    /// N times it), to a live `truthcart acquire` or any receiver.
+    Stream {
+        /// A run directory (its lidar.pcap) or a pcap file.
+        input: PathBuf,
+        /// Destination address.
+        #[arg(long, default_value = "127.0.0.1:2368")]
+        to: SocketAddr,
+        /// Playback speed factor (1 = real time).
+        #[arg(long, default_value_t = 1.0, conflicts_with = "flood")]
+        speed: f64,
+        /// Send as fast as the socket takes the packets, without pacing.
+        #[arg(long)]
+        flood: bool,
+        /// Stop after this many packets.
+        #[arg(long)]
+        max_packets: Option<u64>,
+    },
+}
+
+/// Parses a sensor name, `s0`..`s5`.
+pub fn parse_sensor(s: &str) -> Result<config::camera::SensorId, String> {
+    config::camera::SensorId::ALL
+        .into_iter()
+        .find(|id| id.as_str() == s.trim())
+        .ok_or_else(|| format!("`{s}` is not a sensor (s0..s5)"))
+}
+
+/// Parses `WIDTHxHEIGHT` (both even, the Bayer mosaic's 2x2 cells).
+pub fn parse_resolution(s: &str) -> Result<(u32, u32), String> {
+    let (w, h) = s
+        .split_once(['x', 'X'])
+        .ok_or_else(|| format!("`{s}` is not WIDTHxHEIGHT (e.g. 808x616)"))?;
+    let parse = |v: &str| {
+        v.trim()
+            .parse::<u32>()
+            .map_err(|e| format!("`{s}`: `{v}` is not a size in pixels: {e}"))
+    };
+    let (w, h) = (parse(w)?, parse(h)?);
+    if w < 2 || h < 2 || w % 2 != 0 || h % 2 != 0 || w > 8192 || h > 8192 {
+        return Err(format!(
+            "`{s}`: width and height must be even numbers of pixels, 2 to 8192"
+        ));
+    }
+    Ok((w, h))
+}
+
+fn marker_range(
+    out: &std::path::Path,
+    sizes: &[f64],
+    distances: &[f64],
+    resolution: (u32, u32),
+    sensor: config::camera::SensorId,
+    id: u32,
+    config_path: Option<&std::path::Path>,
+) -> anyhow::Result<ExitCode> {
+    use fusion::markers::{Dictionary, MarkerDetector};
+    use crate::marker_range;
+    use std::io::Write;
+
+    for &s in sizes {
+        if !(s.is_finite() && s > 0.0 && s < 2.0) {
+            bail!("--sizes: {s} is not a marker side in metres (0 to 2)");
+        }
+    }
+    for &d in distances {
+        if !(d.is_finite() && d > 0.05 && d < 100.0) {
+            bail!("--distances: {d} is not a distance in metres (0.05 to 100)");
+        }
+    }
+    if id >= ::sim::aruco::dictionary_size() as u32 {
+        bail!("--id {id}: the 6x6_250 dictionary has ids 0..249");
+    }
+    let cart = match config_path {
+        Some(p) => config::Config::load(p).map_err(|e| anyhow::anyhow!("{e}"))?,
+        None => config::Config::default(),
+    };
+    let mut detector = MarkerDetector::new(Dictionary::default())?;
+    let range_camera =
+        marker_range::RangeCamera::new(&cart.camera, sensor, resolution.0, resolution.1);
+    for &side in sizes {
+        let dir = out.join(format!("{:.0}mm", side * 1000.0));
+        std::fs::create_dir_all(&dir).with_context(|| format!("creating {}", dir.display()))?;
+        let mut range = std::io::BufWriter::new(
+            std::fs::File::create(dir.join("range.csv")).context("range.csv")?,
+        );
+        let mut images = std::io::BufWriter::new(
+            std::fs::File::create(dir.join("images.csv")).context("images.csv")?,
+        );
+        writeln!(range, "distance_m,area_px")?;
+        writeln!(images, "image,distance_m")?;
+        let mut missed = Vec::new();
+        for (i, &d) in distances.iter().enumerate() {
+            let bgr = range_camera.render(id, side, d, i as u64)?;
+            let name = format!("d{d:.3}m.png");
+            let path = dir.join(&name);
+            opencv::imgcodecs::imwrite(
+                path.to_string_lossy().as_ref(),
+                &bgr,
+                &opencv::core::Vector::new(),
+            )
+            .with_context(|| format!("writing {}", path.display()))?;
+            writeln!(images, "{name},{d}")?;
+            match detector.detect(&bgr)?.into_iter().find(|m| m.id == id) {
+                Some(m) => writeln!(range, "{d},{:.3}", m.area_px())?,
+                None => missed.push(d),
+            }
+        }
+        range.flush()?;
+        images.flush()?;
+        println!(
+            "{}: {} distances, marker detected at {}{}",
+            dir.display(),
+            distances.len(),
+            distances.len() - missed.len(),
+            if missed.is_empty() {
+                String::new()
+            } else {
+                format!(" (not at {missed:?} m: too small or outside the image)")
+            }
+        );
+    }
+    Ok(ExitCode::SUCCESS)
+}
+
+/// Runs a `truthcart sim` subcommand.
+pub fn run(cmd: SimCommand) -> anyhow::Result<ExitCode> {
+    match cmd {
+        SimCommand::World { out } => {
+            World::thesis_hallway()
+                .save(&out)
+                .with_context(|| format!("writing the default world to {}", out.display()))?;
+            eprintln!("wrote {}", out.display());
+            Ok(ExitCode::SUCCESS)
+        }
+        SimCommand::Run {
+            out,
+            loops,
+            seconds,
+            seed,
+            world,
+            calibration,
+            resolution,
+            lidar_only,
+            config,
+        } => {
+            if let Some(s) = seconds {
+                if !(s.is_finite() && s > 0.0) {
+                    bail!("--seconds {s}: must be a positive number of seconds");
+                }
+            }
+            let world = match &world {
+                Some(path) => World::load(path)?,
+                None => World::thesis_hallway(),
+            };
+            let calibration = match &calibration {
+                Some(path) => Calibration::load(path)?,
+                None => Calibration::builtin_hdl64e_s2(),
+            };
+            let mut sim = SimRunConfig::with_seed(seed);
+            sim.trajectory.loops = loops;
+            sim.seconds = seconds;
+            // The snapshot a recorder would write, with both sensors on the simulator backend.
+            let mut cart = match &config {
+                Some(p) => config::Config::load(p).map_err(|e| anyhow::anyhow!("{e}"))?,
+                None => config::Config::default(),
+            };
+            rig::scale_camera(&mut cart.camera, resolution.0, resolution.1);
+            cart.lidar.backend = config::LidarBackend::Simulator;
+            cart.camera.backend = config::CameraBackend::Simulator;
+            cart.lidar.expected_rpm = sim.lidar.rpm.round() as u32;
+            let snapshot = cart
+                .to_toml()
+                .map_err(|e| anyhow::anyhow!("config snapshot: {e}"))?;
+            let head = (!lidar_only)
+                .then(|| rig::head_model(&cart.camera, resolution.0, resolution.1));
+            let summary = write_run(&out, &world, &calibration, &sim, &snapshot, head.as_ref())
+                .with_context(|| format!("simulating a run into {}", out.display()))?;
+            println!(
+                "wrote {}: {:.1} s simulated in {:.2} s ({:.2}x real time): {} LIDAR packets \
+                 ({:.1}x real time alone), {} camera frames at {}x{} ({:.1} MB, {:.2}x real time)",
+                out.display(),
+                summary.simulated_s,
+                summary.wall_s,
+                summary.simulated_s / summary.wall_s.max(1e-9),
+                summary.lidar_packets,
+                summary.real_time_factor(),
+                summary.camera_frames,
+                resolution.0,
+                resolution.1,
+                summary.camera_bytes as f64 / 1e6,
+                if summary.camera_wall_s > 0.0 {
+                    summary.simulated_s / summary.camera_wall_s
+                } else {
+                    0.0
+                }
+            );
+            Ok(ExitCode::SUCCESS)
+        }
+        SimCommand::MarkerRange {
+            out,
+            sizes,
+            distances,
+            resolution,
+            sensor,
+            id,
+            config,
+        } => marker_range(
+            &out,
+            &sizes,
+            &distances,
+            resolution,
+            sensor,
+            id,
+            config.as_deref(),
+        ),
+        SimCommand::Stream {
+            input,
+            to,
+            speed,
+            flood,
+            max_packets,
+        } => {
+            let pcap = if input.is_dir() {
+                RunDir::new(&input).lidar_pcap()
+            } else {
+                input.clone()
+            };
+            let mut source = PcapLidarSource::open(&pcap, Some(VELODYNE_DATA_PORT))
+                .with_context(|| format!("opening {}", pcap.display()))?;
+            let stats = stream_lidar(
+                &mut source,
+                &StreamConfig {
+                    destination: to,
+                    speed: (!flood).then_some(speed),
+                    max_packets,
+                },
+            )?;
+            println!(
+                "sent {} packets ({} bytes) to {to}: {:.3} s of recording in {:.3} s, latest send {:.0} us after its time, {} refused (nothing listening)",
+                stats.packets,
+                stats.bytes,
+                stats.source_s,
+                stats.wall_s,
+                stats.max_lateness_s * 1e6,
+                stats.refused
+            );
+            Ok(ExitCode::SUCCESS)
+        }
+    }
+}
