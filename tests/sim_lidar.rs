@@ -62,7 +62,7 @@ fn sim_run_writes_a_run_directory_the_lidar_tools_read() {
     let run_dir = RunDir::new(&root);
     let snapshot = std::fs::read_to_string(run_dir.run_toml()).expect("run.toml");
     let cart = config::Config::from_toml_str(&snapshot, "run.toml").expect("run.toml is a config");
-    assert_eq!(cart.lidar.backend, config::LidarBackend::Simulator);
+    assert_eq!(cart.camera.backend, config::CameraBackend::Simulator);
     let sim = std::fs::read_to_string(run_dir.sim_toml()).expect("sim.toml");
     let sim = SimRunConfig::from_sim_toml(&sim, "sim.toml").expect("sim.toml parses");
     assert_eq!(

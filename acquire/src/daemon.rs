@@ -42,20 +42,20 @@ use nix::sys::signal::{SigSet, Signal};
 use serde_json::{json, Value};
 
 use crate::camera::{backend_name, CameraStats, CameraThread};
-use hal::host_clock::{monotonic_ns, realtime_ns, ClockOffset};
 use crate::control::server::{error_reply, ControlServer, Envelope};
+use crate::lidar::{LidarReceiver, ReceiverOptions};
+use crate::notify;
 use crate::publish::cleanup::{self, StaleCleanup};
 use crate::publish::clock::{notably_changed, SharedClockModel};
 use crate::publish::{shm, CameraPublisher, IpcPublishers, LidarPublisher};
-use contract::control::{self, CameraStatus, LidarStatus, RecordingStatus, Status, STATUS_VERSION};
-use contract::status::STATUS_TOPIC;
-use contract::{IpcError, ServiceLayout};
-use crate::lidar::{LidarReceiver, ReceiverOptions};
-use crate::notify;
 use crate::recorder::events::{EventLog, CLOCK_EVENT_INTERVAL};
 use crate::recorder::lidar::LidarWriter;
 use crate::recorder::provenance::{utc_iso, RunSnapshot};
 use crate::recorder::{self, ActiveRun, RunRecovery, EVENTS_FILE};
+use contract::control::{self, CameraStatus, LidarStatus, RecordingStatus, Status, STATUS_VERSION};
+use contract::status::STATUS_TOPIC;
+use contract::{IpcError, ServiceLayout};
+use hal::host_clock::{monotonic_ns, realtime_ns, ClockOffset};
 
 /// How long `stop` waits for each writer thread to close its file.
 const STOP_TIMEOUT: Duration = Duration::from_secs(20);
@@ -609,10 +609,19 @@ impl Supervisor {
             );
         }
         let pcap = layout.lidar_pcap();
-        let writer =
-            PcapWriter::create(&pcap, PcapWriterOptions::default()).map_err(|e| e.to_string())?;
+        // recording.write_buffer_bytes sizes both streams' buffers (validated to 4 KiB..256 MiB).
+        let buffer_bytes = usize::try_from(self.options.config.recording.write_buffer_bytes)
+            .unwrap_or(hal::pcap::writer::WRITE_BUFFER_BYTES);
+        let options = PcapWriterOptions {
+            buffer_bytes,
+            ..PcapWriterOptions::default()
+        };
+        let writer = PcapWriter::create(&pcap, options).map_err(|e| e.to_string())?;
         let camera_writer = if camera_on {
-            Some(FrameStoreWriter::create(&layout.camera_dir()).map_err(|e| e.to_string())?)
+            Some(
+                FrameStoreWriter::create_buffered(&layout.camera_dir(), buffer_bytes)
+                    .map_err(|e| e.to_string())?,
+            )
         } else {
             None
         };

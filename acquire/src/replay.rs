@@ -23,7 +23,7 @@ use std::sync::Arc;
 use std::time::{Duration, Instant};
 
 use config::camera::ReplayAnchor;
-use config::{CameraBackend, Config, LidarBackend};
+use config::{CameraBackend, Config};
 use hal::pcap::{
     PcapFile, PcapLidarSource, PcapReadError, VELODYNE_DATA_PORT, VELODYNE_POSITION_PORT,
 };
@@ -35,9 +35,9 @@ use hal::source::{
 use nix::sys::signal::{SigSet, Signal};
 use serde::Serialize;
 
-use contract::control::{client, Request, Status};
 use crate::daemon::{self, DaemonError, DaemonOptions};
 use crate::recorder::{self, MARKER_FILE};
+use contract::control::{client, Request, Status};
 
 /// Replay speeds accepted (the range of `camera.replay_speed`).
 pub const SPEED_RANGE: std::ops::RangeInclusive<f64> = 0.01..=1000.0;
@@ -265,7 +265,6 @@ pub fn replay_config(config: &Config, run: &RecordedRun, speed: f64) -> (Config,
     c.camera.replay_path = Some(run.dir.clone());
     c.camera.replay_speed = speed;
     c.camera.replay_anchor = ReplayAnchor::Lidar;
-    c.lidar.backend = LidarBackend::Udp;
     let destination = match c.lidar.bind_address {
         IpAddr::V4(a) if a.is_unspecified() => IpAddr::V4(Ipv4Addr::LOCALHOST),
         IpAddr::V6(a) if a.is_unspecified() => IpAddr::V6(Ipv6Addr::LOCALHOST),

@@ -14,7 +14,9 @@ pub struct FusionConfig {
     pub odometry_voxel_size_m: f64,
     /// Points kept per voxel of the local map.
     pub odometry_max_points_per_voxel: u32,
-    /// Radius of the local map around the cart, metres.
+    /// Radius of the local map around the cart, metres: voxels farther than this from the
+    /// cart are dropped after every scan, which bounds the map's memory and the cost of a
+    /// registration however long the run.
     pub odometry_local_map_radius_m: f64,
     /// Correspondence threshold before the adaptive threshold has seen motion, metres.
     pub odometry_initial_threshold_m: f64,
@@ -42,10 +44,13 @@ impl Default for FusionConfig {
             // Measured on the simulated hallway: 0.3-0.5 m all reach < 0.1% drift.
             odometry_voxel_size_m: 0.4,
             odometry_max_points_per_voxel: 20,
-            odometry_local_map_radius_m: 60.0,
+            // The sensor's range (lidar.max_range_m): indoors nothing farther is ever seen.
+            odometry_local_map_radius_m: 120.0,
             odometry_initial_threshold_m: 2.0,
             odometry_min_motion_m: 0.1,
-            odometry_max_iterations: 500,
+            // Gauss-Newton converges in 3-10 iterations on consecutive scans; the cap only
+            // bounds a registration that oscillates.
+            odometry_max_iterations: 50,
             odometry_convergence: 1e-4,
             smoother_relinearize_threshold: 0.1,
             smoother_relinearize_skip: 1,

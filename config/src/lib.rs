@@ -48,10 +48,10 @@ pub use camera::{
 pub use error::{ConfigError, ConfigErrors, Location};
 pub use fusion::FusionConfig;
 pub use ipc::IpcConfig;
-pub use lidar::{LidarBackend, LidarConfig, LidarModel};
+pub use lidar::{LidarConfig, LidarModel};
 pub use markers::{ArucoDictionary, MarkersConfig, RangeMethod, RangeModel, UnknownIds};
 pub use noise::{NoiseConfig, RobustKernel};
-pub use recording::{OutputConfig, RecordingConfig};
+pub use recording::RecordingConfig;
 pub use run::{CameraRecord, LidarRecord, RunRecord};
 
 use checks::{quoted, Checks, Violation};
@@ -73,8 +73,6 @@ pub struct Config {
     pub fusion: FusionConfig,
     /// `[recording]`: raw recording.
     pub recording: RecordingConfig,
-    /// `[output]`: the geo-tagged image database.
-    pub output: OutputConfig,
     /// `[ipc]`: shared-memory services and the control socket.
     pub ipc: IpcConfig,
     /// `[run]`: only in a run's `run.toml`: what the run was recorded with ([`run`]).
@@ -135,8 +133,8 @@ impl Config {
     }
 
     /// Checks that the input files the config refers to exist: `lidar.calibration`,
-    /// `markers.landmarks`, and the replay inputs of the selected backends (`lidar.pcap_path`,
-    /// `camera.replay_path`). Relative paths are resolved against `base_dir`, the config file's
+    /// `markers.landmarks`, and the replay input of the `replay` camera backend
+    /// (`camera.replay_path`). Relative paths are resolved against `base_dir`, the config file's
     /// directory. `load` already does this.
     pub fn check_files(&self, base_dir: &Path) -> Result<(), ConfigErrors> {
         let errors = self.file_errors(base_dir, |_| (Location::default(), None));
@@ -149,7 +147,6 @@ impl Config {
         let fix = |p: &mut PathBuf| *p = resolve(base_dir, p);
         for p in [
             self.lidar.calibration.as_mut(),
-            self.lidar.pcap_path.as_mut(),
             self.camera.replay_path.as_mut(),
             self.markers.landmarks.as_mut(),
         ]
@@ -159,7 +156,6 @@ impl Config {
             fix(p);
         }
         fix(&mut self.recording.directory);
-        fix(&mut self.output.database_directory);
         fix(&mut self.ipc.control_socket);
     }
 
@@ -188,7 +184,6 @@ impl Config {
         self.noise.check(&mut c);
         self.fusion.check(&mut c);
         self.recording.check(&mut c);
-        self.output.check(&mut c);
         self.ipc.check(&mut c);
         self.check_across_sections(&mut c);
         c.violations
@@ -222,13 +217,6 @@ impl Config {
         if let Some(p) = &self.lidar.calibration {
             v.push(InputPath {
                 key: "lidar.calibration",
-                path: p,
-                directory_ok: false,
-            });
-        }
-        if let (LidarBackend::Pcap, Some(p)) = (self.lidar.backend, &self.lidar.pcap_path) {
-            v.push(InputPath {
-                key: "lidar.pcap_path",
                 path: p,
                 directory_ok: false,
             });

@@ -19,38 +19,20 @@ pub enum LidarModel {
     Hdl32e,
 }
 
-/// Where LIDAR packets come from.
-#[derive(Debug, Clone, Copy, PartialEq, Eq, Default, Serialize, Deserialize)]
-#[serde(rename_all = "snake_case")]
-pub enum LidarBackend {
-    /// The sensor, over UDP (`bind_address:port`).
-    #[default]
-    Udp,
-    /// A recorded pcap file (`pcap_path`), replayed at recorded speed.
-    Pcap,
-    /// The synthetic world of the hal simulator.
-    Simulator,
-}
-
 /// `[lidar]`: the Velodyne's model, network endpoint, calibration and scan geometry.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 #[serde(default, deny_unknown_fields)]
 pub struct LidarConfig {
     /// Sensor model.
     pub model: LidarModel,
-    /// Packet source.
-    pub backend: LidarBackend,
-    /// pcap file replayed when `backend = "pcap"`.
-    #[serde(skip_serializing_if = "Option::is_none")]
-    pub pcap_path: Option<PathBuf>,
     /// Local address the data and position sockets bind to. Keep `0.0.0.0`: a socket bound to a
     /// unicast address misses the sensor's broadcast; restrict with `sensor_address` and
     /// `bind_device` instead.
     pub bind_address: IpAddr,
-    /// UDP port of the data packets.
+    /// UDP port of the data packets. (The HDL-64E S2 sends its GPS/PPS state inside the data
+    /// packets' status bytes; position packets on a second port are an HDL-32E / VLP feature
+    /// truthcart does not receive.)
     pub port: u16,
-    /// UDP port of the position (GPS/PPS) packets.
-    pub position_port: u16,
     /// Only accept packets from this source address; `None` = any source.
     #[serde(skip_serializing_if = "Option::is_none")]
     pub sensor_address: Option<IpAddr>,
@@ -78,11 +60,8 @@ impl Default for LidarConfig {
     fn default() -> Self {
         LidarConfig {
             model: LidarModel::Hdl64eS2,
-            backend: LidarBackend::Udp,
-            pcap_path: None,
             bind_address: IpAddr::V4(Ipv4Addr::UNSPECIFIED),
             port: 2368,
-            position_port: 8308,
             sensor_address: None,
             bind_device: None,
             calibration: None,
@@ -103,15 +82,6 @@ impl LidarConfig {
 
     pub(crate) fn check(&self, c: &mut Checks) {
         c.range("lidar.port", self.port, 1, u16::MAX);
-        c.range("lidar.position_port", self.position_port, 1, u16::MAX);
-        if self.port == self.position_port {
-            c.invalid(
-                "lidar.position_port",
-                self.position_port,
-                "must differ from lidar.port",
-                &["lidar.port"],
-            );
-        }
         c.range("lidar.expected_rpm", self.expected_rpm, 300, 1200);
         c.range(
             "lidar.receive_buffer_bytes",
@@ -143,14 +113,6 @@ impl LidarConfig {
                     &[],
                 );
             }
-        }
-        if self.backend == LidarBackend::Pcap && self.pcap_path.is_none() {
-            c.invalid(
-                "lidar.backend",
-                quoted("pcap"),
-                "needs lidar.pcap_path (the file to replay)",
-                &[],
-            );
         }
     }
 }

@@ -1,4 +1,5 @@
-//! `[recording]` and `[output]`: where the run's raw data and the geo-tagged database go.
+//! `[recording]`: where and how the run's raw data is written. (Fusion writes the geo-tagged
+//! database into the run's own directory, `RUN_DIR/fusion.sqlite`, beside what it was made from.)
 
 use std::path::PathBuf;
 
@@ -16,7 +17,9 @@ pub struct RecordingConfig {
     pub fsync_interval_ms: u64,
     /// Recording refuses to start, and stops cleanly, below this much free space, bytes.
     pub min_free_bytes: u64,
-    /// Size of each recorded stream's write buffer, bytes.
+    /// Size of each recorded stream's write buffer (the pcap writer's and the camera frame
+    /// store's), bytes: a write reaches the kernel when the buffer is full, at a flush, or at
+    /// the fsync interval.
     pub write_buffer_bytes: u64,
 }
 
@@ -46,28 +49,6 @@ impl RecordingConfig {
             4096,
             256 * 1024 * 1024,
         );
-    }
-}
-
-/// `[output]`: the geo-tagged image database written by the fusion.
-#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
-#[serde(default, deny_unknown_fields)]
-pub struct OutputConfig {
-    /// Directory of the image database (every frame of every sensor with its pose).
-    pub database_directory: PathBuf,
-}
-
-impl Default for OutputConfig {
-    fn default() -> Self {
-        OutputConfig {
-            database_directory: PathBuf::from("/var/lib/truthcart/database"),
-        }
-    }
-}
-
-impl OutputConfig {
-    pub(crate) fn check(&self, c: &mut Checks) {
-        check_dir(c, "output.database_directory", &self.database_directory);
     }
 }
 

@@ -76,26 +76,11 @@ pub(crate) fn default_toml() -> String {
         "Sensor model: \"hdl64e_s2\" | \"hdl32e\".",
     );
     t.key(
-        "backend",
-        &l.backend,
-        "Packet source: \"udp\" (the sensor) | \"pcap\" (replay pcap_path) | \"simulator\".",
-    );
-    t.optional(
-        "pcap_path",
-        "\"runs/hallway.pcap\"",
-        "pcap file to replay when backend = \"pcap\" (required then).",
-    );
-    t.key(
         "bind_address",
         &l.bind_address,
         "Local address to bind; keep 0.0.0.0 (a unicast bind misses broadcast packets).",
     );
     t.key("port", &l.port, "UDP port of the data packets, 1..=65535.");
-    t.key(
-        "position_port",
-        &l.position_port,
-        "UDP port of the position (GPS/PPS) packets, 1..=65535.",
-    );
     t.optional(
         "sensor_address",
         "\"192.168.3.43\"",
@@ -428,7 +413,7 @@ pub(crate) fn default_toml() -> String {
     t.key(
         "odometry_local_map_radius_m",
         &f.odometry_local_map_radius_m,
-        "Local map radius around the cart, metres, 1..=500.",
+        "Map voxels farther than this from the cart are dropped from the local map, metres, 1..=500.",
     );
     t.key(
         "odometry_initial_threshold_m",
@@ -492,16 +477,6 @@ pub(crate) fn default_toml() -> String {
         "write_buffer_bytes",
         &rec.write_buffer_bytes,
         "Write buffer per recorded stream, bytes, 4096..=268435456.",
-    );
-
-    t.table(
-        "output",
-        "The geo-tagged image database written by the fusion.",
-    );
-    t.key(
-        "database_directory",
-        &d.output.database_directory,
-        "Directory of the image database.",
     );
 
     let i = &d.ipc;

@@ -88,7 +88,6 @@ fn default_toml_lists_every_key() {
     assert!(all.lidar.calibration.is_some() && all.camera.guid.is_some());
 
     let mut full = all.clone();
-    full.lidar.backend = LidarBackend::Pcap;
     full.camera.backend = CameraBackend::Replay;
     let from_template = keys(&toml::from_str(&text).unwrap());
     let from_struct = keys(&toml::Table::try_from(&full).unwrap());
@@ -138,7 +137,7 @@ fn to_toml_round_trips_a_non_default_config() {
 fn unknown_key_names_key_table_and_line() {
     let e = one_error("[lidar]\nport = 2368\n\nexpected_rmp = 600\n");
     assert!(
-        e.starts_with("cart.toml:4:1: unknown key `expected_rmp` in [lidar] (expected one of: model, backend,"),
+        e.starts_with("cart.toml:4:1: unknown key `expected_rmp` in [lidar] (expected one of: model, bind_address,"),
         "{e}"
     );
     assert!(e.contains("expected_rpm"), "{e}");
@@ -346,11 +345,9 @@ fn rules_across_keys_point_at_the_key_that_is_in_the_file() {
         "{e}"
     );
 
-    let e = one_error("[lidar]\nbackend = \"pcap\"\n");
-    assert!(
-        e.contains("lidar.backend = \"pcap\": needs lidar.pcap_path"),
-        "{e}"
-    );
+    // Keys that were removed because nothing read them are unknown keys now, by name.
+    let e = one_error("[lidar]\nposition_port = 8308\n");
+    assert!(e.contains("position_port"), "{e}");
 
     let e = one_error("[camera]\nsensor_buffer_index = [0, 1, 2, 3, 4, 4]\n");
     assert!(
@@ -437,9 +434,9 @@ fn missing_files_are_named_with_key_path_and_line() {
 
 #[test]
 fn replay_inputs_are_checked_only_for_their_backend() {
-    let c = parse("[lidar]\npcap_path = \"nope.pcap\"\n").unwrap();
+    let c = parse("[camera]\nreplay_path = \"/nope\"\n").unwrap();
     c.check_files(Path::new("/")).unwrap();
-    let c = parse("[lidar]\nbackend = \"pcap\"\npcap_path = \"nope.pcap\"\n").unwrap();
+    let c = parse("[camera]\nbackend = \"replay\"\nreplay_path = \"/nope\"\n").unwrap();
     assert!(c.check_files(Path::new("/")).is_err());
     let dir = tempfile::tempdir().unwrap();
     let c = parse(&format!(
@@ -464,10 +461,6 @@ fn load_resolves_relative_paths_against_the_config_directory() {
     let base = std::path::absolute(dir.path()).unwrap();
     assert_eq!(c.lidar.calibration, Some(base.join("db.xml")));
     assert_eq!(c.recording.directory, base.join("runs"));
-    assert_eq!(
-        c.output.database_directory,
-        PathBuf::from("/var/lib/truthcart/database")
-    );
 }
 
 #[test]
@@ -608,10 +601,8 @@ fn lidar_section() {
         r#"
 [lidar]
 model = "hdl32e"
-backend = "simulator"
 bind_address = "0.0.0.0"
 port = 2369
-position_port = 8309
 sensor_address = "192.168.3.43"
 bind_device = "enp3s0"
 calibration = "hdl32e.yaml"
@@ -625,8 +616,7 @@ max_range_m = 70
     .unwrap();
     let l = &c.lidar;
     assert_eq!(l.model, LidarModel::Hdl32e);
-    assert_eq!(l.backend, LidarBackend::Simulator);
-    assert_eq!((l.port, l.position_port), (2369, 8309));
+    assert_eq!(l.port, 2369);
     assert_eq!(l.sensor_address, Some("192.168.3.43".parse().unwrap()));
     assert_eq!(l.bind_device.as_deref(), Some("enp3s0"));
     assert_eq!(l.calibration, Some(PathBuf::from("hdl32e.yaml")));
@@ -890,7 +880,7 @@ batch_after_run = false
 }
 
 #[test]
-fn recording_output_and_ipc_sections() {
+fn recording_and_ipc_sections() {
     let c = parse(
         r#"
 [recording]
@@ -898,9 +888,6 @@ directory = "/data/runs"
 fsync_interval_ms = 250
 min_free_bytes = 0
 write_buffer_bytes = 4194304
-
-[output]
-database_directory = "/data/db"
 
 [ipc]
 service_prefix = "cart7"
@@ -919,7 +906,6 @@ control_socket = "/run/cart7/control.sock"
         (r.fsync_interval_ms, r.min_free_bytes, r.write_buffer_bytes),
         (250, 0, 4 << 20)
     );
-    assert_eq!(c.output.database_directory, PathBuf::from("/data/db"));
     let i = &c.ipc;
     assert_eq!(i.service("lidar/packets"), "cart7/lidar/packets");
     assert_eq!(

@@ -28,8 +28,8 @@ use hal::ladybug::SENSORS;
 use hal::pcap::{PcapFile, VELODYNE_DATA_PORT};
 use hal::record::frame_store::FrameStore;
 use hal::record::RunDir;
-use sim::{write_run, SimRunConfig, World};
 use hal::velodyne::Calibration;
+use sim::{write_run, SimRunConfig, World};
 
 /// Simulated seconds: long enough for a few markers to pass s1 and for a problem in the
 /// middle to have data on both sides.
@@ -64,7 +64,6 @@ fn fixture() -> &'static Fixture {
         // The snapshot `truthcart sim run` writes (its run.toml), at the reduced resolution.
         let mut cart = Config::default();
         rig::scale_camera(&mut cart.camera, WIDTH, HEIGHT);
-        cart.lidar.backend = config::LidarBackend::Simulator;
         cart.camera.backend = config::CameraBackend::Simulator;
         cart.lidar.expected_rpm = sim.lidar.rpm.round() as u32;
         let snapshot = cart.to_toml().expect("config snapshot");

@@ -10,7 +10,7 @@ use hal::velodyne::Calibration;
 
 use crate::camera::DecodeParams;
 use crate::markers::{Dictionary, MeasureConfig};
-use crate::odometry::OdometryConfig;
+use crate::odometry::{OdometryConfig, RegistrationConfig};
 use crate::smoother::isam::IsamParams;
 use crate::smoother::noise::Robust;
 use crate::smoother::se2::Pose2;
@@ -72,6 +72,12 @@ pub fn setup_from_config(cfg: &Config, base: &Path) -> Result<Setup, SetupError>
         min_motion_m: f.odometry_min_motion_m,
         min_range_m: cfg.lidar.min_range_m,
         max_range_m: cfg.lidar.max_range_m,
+        local_map_radius_m: f.odometry_local_map_radius_m,
+        registration: RegistrationConfig {
+            max_iterations: f.odometry_max_iterations as usize,
+            convergence: f.odometry_convergence,
+            ..RegistrationConfig::default()
+        },
         ..OdometryConfig::default()
     };
     let s0 = cfg.camera.sensors.get(SensorId::S0);

@@ -47,9 +47,11 @@ pub struct OdometryConfig {
     pub voxel_size_m: f64,
     /// Points closer than this are dropped (the cart itself and the person pushing it), m.
     pub min_range_m: f64,
-    /// Points farther than this are dropped, and map voxels farther than this from the cart
-    /// are removed, metres.
+    /// Points farther than this are dropped, metres.
     pub max_range_m: f64,
+    /// Map voxels farther than this from the cart are removed after every scan, metres
+    /// (`fusion.odometry_local_map_radius_m`).
+    pub local_map_radius_m: f64,
     /// Points per map voxel at most (KISS-ICP: 20).
     pub max_points_per_voxel: usize,
     /// Correspondence sigma before any prediction error has been seen, metres.
@@ -86,6 +88,7 @@ impl Default for OdometryConfig {
             voxel_size_m: 0.4,
             min_range_m: 1.0,
             max_range_m: 100.0,
+            local_map_radius_m: 100.0,
             max_points_per_voxel: 20,
             initial_threshold_m: 2.0,
             min_motion_m: 0.1,
@@ -329,7 +332,7 @@ impl Odometry {
         let world_frame: Vec<Point3<f64>> = frame.iter().map(|p| pose * p).collect();
         self.map.add_points(&world_frame);
         self.map
-            .remove_far(&Point3::from(pose.translation.vector), c.max_range_m);
+            .remove_far(&Point3::from(pose.translation.vector), c.local_map_radius_m);
         self.last = Some((t_s, pose));
 
         let covariance = self.covariance(&reg);

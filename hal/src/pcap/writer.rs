@@ -38,7 +38,7 @@ use pcap_file::{DataLink, Endianness, PcapError, TsResolution};
 
 use super::framing::UdpFrameRepr;
 
-/// Size of the write buffer in front of the file.
+/// Default size of the write buffer in front of the file ([`PcapWriterOptions::buffer_bytes`]).
 pub const WRITE_BUFFER_BYTES: usize = 1 << 20;
 
 /// The resolution of record timestamps in a written pcap file.
@@ -63,6 +63,9 @@ pub struct PcapWriterOptions {
     pub frame: UdpFrameRepr,
     /// The snaplen written in the file header; frames longer than this are refused.
     pub snaplen: u32,
+    /// Size of the write buffer of [`PcapWriter::create`] (the recorder sets it from
+    /// `recording.write_buffer_bytes`), bytes.
+    pub buffer_bytes: usize,
 }
 
 impl Default for PcapWriterOptions {
@@ -71,6 +74,7 @@ impl Default for PcapWriterOptions {
             resolution: TimestampResolution::default(),
             frame: UdpFrameRepr::default(),
             snaplen: 65_535,
+            buffer_bytes: WRITE_BUFFER_BYTES,
         }
     }
 }
@@ -164,7 +168,8 @@ pub struct PcapWriter<W: Write = BufWriter<File>> {
 }
 
 impl PcapWriter<BufWriter<File>> {
-    /// Creates (or truncates) a pcap file behind a 1 MiB buffer and writes its header.
+    /// Creates (or truncates) a pcap file behind a buffer of `options.buffer_bytes` and writes
+    /// its header.
     pub fn create(
         path: impl AsRef<Path>,
         options: PcapWriterOptions,
@@ -174,7 +179,7 @@ impl PcapWriter<BufWriter<File>> {
             path: path.display().to_string(),
             source,
         })?;
-        let out = BufWriter::with_capacity(WRITE_BUFFER_BYTES, file);
+        let out = BufWriter::with_capacity(options.buffer_bytes.max(1), file);
         Self::with_target(out, path.display().to_string(), options)
     }
 

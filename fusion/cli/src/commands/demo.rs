@@ -11,9 +11,9 @@ use std::path::{Path, PathBuf};
 use std::process::{Child, Command, ExitCode, Stdio};
 use std::time::{Duration, Instant};
 
-use contract::control::{client, Request};
 use anyhow::{bail, Context};
 use clap::Args;
+use contract::control::{client, Request};
 use indicatif::{ProgressBar, ProgressStyle};
 use serde_json::Value;
 
@@ -157,9 +157,14 @@ pub fn run(mut args: DemoArgs) -> anyhow::Result<ExitCode> {
     })
     .to_string();
     let stamp_path = out.join("sim.stamp");
+    let sim_run = hal::record::RunDir::new(&sim);
+    // A run simulated by another build whose run.toml this one no longer reads (a config key
+    // removed since) is simulated again rather than failing later.
     let reuse = !args.fresh
         && std::fs::read_to_string(&stamp_path).is_ok_and(|s| s == stamp)
-        && sim.join("truth/camera_frames.csv").is_file();
+        && sim_run.truth().camera_frames_csv().is_file()
+        && std::fs::read_to_string(sim_run.run_toml())
+            .is_ok_and(|t| config::Config::from_toml_str(&t, "run.toml").is_ok());
     if reuse {
         println!(
             "[1/5] simulated run: reusing {} (same settings; --fresh to redo)",
@@ -439,7 +444,6 @@ fn write_cart_config(
     };
     let p = |p: &Path| toml::Value::String(p.display().to_string());
     let mut lidar = table(&mut doc, "lidar")?;
-    set(&mut lidar, "backend", "udp".into());
     set(&mut lidar, "bind_address", "127.0.0.1".into());
     set(&mut lidar, "port", i64::from(port).into());
     let mut camera = table(&mut doc, "camera")?;

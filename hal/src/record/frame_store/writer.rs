@@ -12,9 +12,10 @@ use super::{
     INDEX_ENTRY_LEN,
 };
 
-/// Size of the write buffer in front of the data file. Large enough to batch several JPEG
-/// frames (1-3 MB) into one write; a frame larger than the buffer (a raw 12 MB mosaic) goes
-/// to the kernel directly, without a copy.
+/// Default size of the write buffer in front of the data file (the recorder sizes it from
+/// `recording.write_buffer_bytes`, [`FrameStoreWriter::create_buffered`]). Large enough to
+/// batch several JPEG frames (1-3 MB) into one write; a frame larger than the buffer (a raw
+/// 12 MB mosaic) goes to the kernel directly, without a copy.
 pub const WRITE_BUFFER_BYTES: usize = 8 << 20;
 /// Size of the write buffer in front of the index file (1365 entries).
 const INDEX_BUFFER_BYTES: usize = 64 << 10;
@@ -74,7 +75,33 @@ impl FrameStoreWriter {
     /// never destroys a run: such a store is continued with [`super::recover`] and
     /// [`FrameStoreWriter::open_append`]. An empty data file (a creation cut short) is reused.
     pub fn create(dir: &Path) -> Result<FrameStoreWriter, FrameStoreError> {
-        FrameStoreWriter::create_with_store_id(dir, new_store_id())
+        FrameStoreWriter::create_buffered(dir, WRITE_BUFFER_BYTES)
+    }
+
+    /// [`FrameStoreWriter::create`] with a data buffer of `buffer_bytes` (at least one byte)
+    /// instead of [`WRITE_BUFFER_BYTES`].
+    pub fn create_buffered(
+        dir: &Path,
+        buffer_bytes: usize,
+    ) -> Result<FrameStoreWriter, FrameStoreError> {
+        let mut writer = FrameStoreWriter::create_with_store_id(dir, new_store_id())?;
+        writer.resize_buffer(buffer_bytes)?;
+        Ok(writer)
+    }
+
+    /// Replaces the (empty) data buffer with one of `buffer_bytes`: only right after
+    /// creation, when nothing is buffered yet.
+    fn resize_buffer(&mut self, buffer_bytes: usize) -> Result<(), FrameStoreError> {
+        let write_error = |source| FrameStoreError::Write {
+            path: self.data_path.clone(),
+            what: "the file header".to_owned(),
+            offset: 0,
+            source,
+        };
+        self.data.flush().map_err(write_error)?;
+        let file = self.data.get_ref().try_clone().map_err(write_error)?;
+        self.data = BufWriter::with_capacity(buffer_bytes.max(1), file);
+        Ok(())
     }
 
     /// [`FrameStoreWriter::create`] with a given store id instead of a fresh one: the
