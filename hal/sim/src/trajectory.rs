@@ -632,7 +632,7 @@ mod tests {
             let p = [s.pose.x_m, s.pose.y_m];
             for wall in &world.walls {
                 for (a, b) in wall.segments() {
-                    let d = super::super::world::point_segment_distance(p, a, b);
+                    let d = super::super::world::geometry::point_segment_distance(p, a, b);
                     assert!(d > 0.5, "{d} m from wall {} at t {time}", wall.name);
                 }
             }
