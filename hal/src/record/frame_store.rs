@@ -1,7 +1,7 @@
 //! The camera frame store: every camera frame of a run, as the camera sent it, in one
 //! append-only data file with a rebuildable index beside it.
 //!
-//! A store is a directory (`RUN_DIR/camera/`, [`crate::sim::run_dir::RunDir::camera_dir`])
+//! A store is a directory (`RUN_DIR/camera/`, [`crate::record::RunDir::camera_dir`])
 //! holding [`DATA_FILE`] (`frames.tcf`) and [`INDEX_FILE`] (`frames.idx`). The on-cart recorder
 //! writes it through [`FrameStoreWriter`] and may be killed at any moment; [`recover`] cuts a
 //! torn tail and rewrites the index, after which [`FrameStoreWriter::open_append`] continues
