@@ -12,7 +12,12 @@ use truthcart_tests::repo_root;
 const SKIPPED_DIRS: &[&str] = &["target", ".git", ".venv", "corpus", "artifacts", "coverage"];
 
 /// Paths into the team's folder beside the checkout.
-const OUTSIDE: &[&str] = &["../shared", "shared/data/", "shared/DESIGN", "shared/VELODYNE"];
+const OUTSIDE: &[&str] = &[
+    "../shared",
+    "shared/data/",
+    "shared/DESIGN",
+    "shared/VELODYNE",
+];
 
 fn is_checked(path: &Path) -> bool {
     let in_scripts = path.components().any(|c| c.as_os_str() == "scripts");
@@ -34,7 +39,9 @@ fn walk(dir: &Path, out: &mut Vec<PathBuf>) {
         let path = entry.path();
         let name = entry.file_name();
         if path.is_dir() {
-            if !SKIPPED_DIRS.iter().any(|s| name == *s) && !name.to_string_lossy().starts_with(".venv") {
+            if !SKIPPED_DIRS.iter().any(|s| name == *s)
+                && !name.to_string_lossy().starts_with(".venv")
+            {
                 walk(&path, out);
             }
         } else if is_checked(&path) {
@@ -48,7 +55,12 @@ fn no_file_of_the_project_names_a_path_outside_the_checkout() {
     let root = repo_root();
     let mut files = Vec::new();
     walk(&root, &mut files);
-    assert!(files.len() > 100, "found only {} files under {}", files.len(), root.display());
+    assert!(
+        files.len() > 100,
+        "found only {} files under {}",
+        files.len(),
+        root.display()
+    );
     let this_file = root.join("tests/checkout.rs");
     let mut hits = Vec::new();
     for file in files.iter().filter(|f| **f != this_file) {

@@ -6,7 +6,7 @@ use std::process::Command;
 use hal::pcap::{PcapWriter, PcapWriterOptions};
 use hal::velodyne::test_pattern::{TestPattern, TestPatternConfig};
 use hal::velodyne::{Calibration, Model};
-use truthcart_tests::{run, run_ok, bundled_data, truthcart_bin};
+use truthcart_tests::{bundled_data, run, run_ok, truthcart_bin};
 
 fn truthcart() -> Command {
     Command::new(truthcart_bin())

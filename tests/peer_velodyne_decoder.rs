@@ -15,7 +15,7 @@ use hal::pcap::{PcapFile, VELODYNE_DATA_PORT};
 use hal::velodyne::decode::PointDecoder;
 use hal::velodyne::status::StatusCycleAssembler;
 use hal::velodyne::{Calibration, Model, Packet};
-use truthcart_tests::{peer_velodyne_points, run_ok, bundled_data, truthcart_bin};
+use truthcart_tests::{bundled_data, peer_velodyne_points, run_ok, truthcart_bin};
 
 /// (packet index, ring, firing time after the packet stamp in 10 ns steps): unique per return.
 type Key = (u32, u8, i64);

@@ -107,7 +107,10 @@ fn sim_run_records_camera_frames_with_truth_reproducibly() {
             ra.camera_dir().join("frames.idx"),
             rb.camera_dir().join("frames.idx"),
         ),
-        (ra.truth().camera_frames_csv(), rb.truth().camera_frames_csv()),
+        (
+            ra.truth().camera_frames_csv(),
+            rb.truth().camera_frames_csv(),
+        ),
         (ra.lidar_pcap(), rb.lidar_pcap()),
     ] {
         assert_eq!(

@@ -18,15 +18,15 @@
 
 use std::time::{Duration, Instant};
 
-use hal::host_clock::monotonic_ns;
-use acquire::publish::cleanup::StaleCleanup;
-use contract::lidar_batch::record_len;
-use contract::schema::{self, LidarBatchHeader, ServiceLayout};
-use acquire::publish::IpcPublishers;
-use contract::{CameraSubscriber, LidarSubscriber, Wake};
 use acquire::lidar::LidarReceiver;
+use acquire::publish::cleanup::StaleCleanup;
+use acquire::publish::IpcPublishers;
 use acquire::recorder::lidar::LidarWriter;
 use config::IpcConfig;
+use contract::lidar_batch::record_len;
+use contract::schema::{self, LidarBatchHeader, ServiceLayout};
+use contract::{CameraSubscriber, LidarSubscriber, Wake};
+use hal::host_clock::monotonic_ns;
 use hal::ladybug::Mode;
 use hal::source::CameraFrameMeta;
 use iceoryx2::prelude::*;

@@ -22,9 +22,9 @@ use std::sync::atomic::{AtomicBool, Ordering};
 use std::sync::Arc;
 use std::time::{Duration, Instant};
 
-use hal::host_clock::monotonic_ns;
 use acquire::lidar::{LidarReceiver, LidarStats, ReceiverOptions};
 use config::LidarConfig;
+use hal::host_clock::monotonic_ns;
 use hal::velodyne::test_pattern::{TestPattern, TestPatternConfig};
 use hal::velodyne::Calibration;
 

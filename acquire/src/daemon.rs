@@ -42,20 +42,20 @@ use nix::sys::signal::{SigSet, Signal};
 use serde_json::{json, Value};
 
 use crate::camera::{backend_name, CameraStats, CameraThread};
-use hal::host_clock::{monotonic_ns, realtime_ns, ClockOffset};
 use crate::control::server::{error_reply, ControlServer, Envelope};
+use crate::lidar::{LidarReceiver, ReceiverOptions};
+use crate::notify;
 use crate::publish::cleanup::{self, StaleCleanup};
 use crate::publish::clock::{notably_changed, SharedClockModel};
 use crate::publish::{shm, CameraPublisher, IpcPublishers, LidarPublisher};
-use contract::control::{self, CameraStatus, LidarStatus, RecordingStatus, Status, STATUS_VERSION};
-use contract::status::STATUS_TOPIC;
-use contract::{IpcError, ServiceLayout};
-use crate::lidar::{LidarReceiver, ReceiverOptions};
-use crate::notify;
 use crate::recorder::events::{EventLog, CLOCK_EVENT_INTERVAL};
 use crate::recorder::lidar::LidarWriter;
 use crate::recorder::provenance::{utc_iso, RunSnapshot};
 use crate::recorder::{self, ActiveRun, RunRecovery, EVENTS_FILE};
+use contract::control::{self, CameraStatus, LidarStatus, RecordingStatus, Status, STATUS_VERSION};
+use contract::status::STATUS_TOPIC;
+use contract::{IpcError, ServiceLayout};
+use hal::host_clock::{monotonic_ns, realtime_ns, ClockOffset};
 
 /// How long `stop` waits for each writer thread to close its file.
 const STOP_TIMEOUT: Duration = Duration::from_secs(20);

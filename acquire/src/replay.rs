@@ -35,9 +35,9 @@ use hal::source::{
 use nix::sys::signal::{SigSet, Signal};
 use serde::Serialize;
 
-use contract::control::{client, Request, Status};
 use crate::daemon::{self, DaemonError, DaemonOptions};
 use crate::recorder::{self, MARKER_FILE};
+use contract::control::{client, Request, Status};
 
 /// Replay speeds accepted (the range of `camera.replay_speed`).
 pub const SPEED_RANGE: std::ops::RangeInclusive<f64> = 0.01..=1000.0;

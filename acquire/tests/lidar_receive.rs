@@ -9,15 +9,15 @@ use std::net::{IpAddr, Ipv4Addr, SocketAddr, SocketAddrV4, UdpSocket};
 use std::sync::Arc;
 use std::time::{Duration, Instant};
 
-use hal::host_clock::{monotonic_ns, realtime_ns};
 use acquire::lidar::{
     LidarReceiveError, LidarReceiveSnapshot, LidarReceiver, LidarStats, PacketConsumer,
     ReceiverOptions,
 };
-use contract::MAX_DATAGRAM_BYTES;
 use config::LidarConfig;
-use hal::source::{stream_lidar, StreamConfig};
+use contract::MAX_DATAGRAM_BYTES;
+use hal::host_clock::{monotonic_ns, realtime_ns};
 use hal::source::LidarSource;
+use hal::source::{stream_lidar, StreamConfig};
 use hal::velodyne::test_pattern::{TestPattern, TestPatternConfig};
 use hal::velodyne::{Calibration, MalformedKind, Packet, PAYLOAD_LEN};
 

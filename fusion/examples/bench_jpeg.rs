@@ -6,11 +6,11 @@
 
 use hal::ladybug::frame::Frame;
 use hal::ladybug::{PLANES, SENSORS};
-use sim::camera::{CameraSimConfig, CameraSimulator};
-use sim::{HostTimeline, Trajectory, TrajectoryConfig, World};
 use opencv::core::{Mat, Vector};
 use opencv::imgcodecs;
 use opencv::prelude::*;
+use sim::camera::{CameraSimConfig, CameraSimulator};
+use sim::{HostTimeline, Trajectory, TrajectoryConfig, World};
 
 fn main() -> anyhow::Result<()> {
     let args: Vec<String> = std::env::args().collect();

@@ -4,10 +4,10 @@
 
 use fusion::camera::{DecodeParams, Decoder};
 use hal::ladybug::Mode;
-use sim::camera::{CameraSimConfig, CameraSimulator};
-use sim::{HostTimeline, Trajectory, TrajectoryConfig, World};
 use opencv::core::Vector;
 use opencv::imgcodecs;
+use sim::camera::{CameraSimConfig, CameraSimulator};
+use sim::{HostTimeline, Trajectory, TrajectoryConfig, World};
 
 fn main() -> anyhow::Result<()> {
     let args: Vec<String> = std::env::args().collect();

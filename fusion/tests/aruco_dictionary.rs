@@ -1,10 +1,10 @@
 //! The simulator's ArUco table (`sim::aruco`, generated once from OpenCV) is OpenCV's
 //! DICT_6X6_250, cell for cell: what the simulator prints is what fusion's detector reads.
 
-use sim::aruco::{self, MARKER_CELLS};
 use opencv::aruco::{draw_marker, get_predefined_dictionary, PREDEFINED_DICTIONARY_NAME};
 use opencv::core::{Mat, CV_8UC1};
 use opencv::prelude::*;
+use sim::aruco::{self, MARKER_CELLS};
 
 /// Pixels per cell of the comparison drawings: large enough that a cell's centre pixel lies
 /// well inside the cell whatever rounding `drawMarker` does at cell edges.

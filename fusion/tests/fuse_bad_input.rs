@@ -28,8 +28,8 @@ use hal::ladybug::SENSORS;
 use hal::pcap::{PcapFile, VELODYNE_DATA_PORT};
 use hal::record::frame_store::FrameStore;
 use hal::record::RunDir;
-use sim::{write_run, SimRunConfig, World};
 use hal::velodyne::Calibration;
+use sim::{write_run, SimRunConfig, World};
 
 /// Simulated seconds: long enough for a few markers to pass s1 and for a problem in the
 /// middle to have data on both sides.

@@ -5,12 +5,12 @@
 
 use fusion::camera::{DecodeParams, Decoder};
 use fusion::markers::{Dictionary, MarkerDetector};
-use hal::ladybug::Mode;
 use hal::frames::PlanarPose;
+use hal::ladybug::Mode;
 use hal::ladybug::SensorModel;
+use opencv::core::Mat;
 use sim::camera::{CameraSimConfig, CameraSimulator};
 use sim::{HostTimeline, RayCaster, Trajectory, TrajectoryConfig, World};
-use opencv::core::Mat;
 
 const W: u32 = 808;
 const H: u32 = 616;

@@ -24,7 +24,9 @@ pub mod status;
 pub mod subscriber;
 
 pub use clock::{ClockModelsSample, ClockSubscriber};
-pub use lidar_batch::{BatchPacket, LidarBatch, LidarBatchError, LidarBatchWriter, MAX_DATAGRAM_BYTES};
+pub use lidar_batch::{
+    BatchPacket, LidarBatch, LidarBatchError, LidarBatchWriter, MAX_DATAGRAM_BYTES,
+};
 pub use schema::{CameraFrameHeader, LidarBatchHeader, ServiceLayout};
 pub use status::StatusSubscriber;
 pub use subscriber::{CameraSubscriber, LidarSubscriber, SubscriberCounts, Wake};

@@ -36,9 +36,9 @@ use hal::source::{CameraFrameMeta, CameraSource};
 use serde::{Deserialize, Serialize};
 use serde_json::json;
 
+use crate::lidar::LidarStats;
 use crate::publish::clock::{ClockFeed, SharedClockModel};
 use crate::publish::CameraPublisher;
-use crate::lidar::LidarStats;
 use crate::recorder::ActiveRun;
 
 /// Consecutive source errors after which the camera is reported `dead` (it goes on being

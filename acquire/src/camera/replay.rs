@@ -19,8 +19,8 @@ use hal::record::frame_store::FrameStoreSource;
 use hal::source::{CameraFrameMeta, CameraSource, PacedCamera, StreamClock};
 
 use super::FrameSource;
-use hal::host_clock::monotonic_ns;
 use crate::lidar::LidarStats;
+use hal::host_clock::monotonic_ns;
 
 /// A frame-store replay, paced from the daemon's start or from the first LIDAR datagram.
 pub struct ReplayCamera {

@@ -262,8 +262,9 @@ mod tests {
                 .send(json!({"ok": true, "status": 1}))
                 .expect("reply");
         });
-        let reply = contract::control::client::request(&path, Request::Status, Duration::from_secs(10))
-            .expect("reply");
+        let reply =
+            contract::control::client::request(&path, Request::Status, Duration::from_secs(10))
+                .expect("reply");
         assert_eq!(reply["status"], 1);
         answer.join().expect("answer");
 

@@ -31,9 +31,9 @@ use ringbuf::HeapProd;
 use socket2::Socket;
 
 use super::ring::PacketSlot;
-use contract::MAX_DATAGRAM_BYTES;
 use super::stats::{LidarStats, ReceiveCounts};
 use super::wake::WakeWord;
+use contract::MAX_DATAGRAM_BYTES;
 use hal::host_clock::{monotonic_ns, realtime_ns, ClockOffset};
 
 /// Most datagrams one `recvmmsg` may return (the batch option is clamped to this).

@@ -14,8 +14,8 @@ use std::sync::atomic::{AtomicBool, Ordering};
 use std::sync::Arc;
 use std::time::Duration;
 
-use hal::source::{LidarPacketMeta, LidarSource};
 use contract::MAX_DATAGRAM_BYTES;
+use hal::source::{LidarPacketMeta, LidarSource};
 use hal::velodyne::{MalformedKind, Packet, PacketError, PAYLOAD_LEN};
 use ringbuf::traits::{Consumer, Observer, Split};
 use ringbuf::{HeapCons, HeapProd, HeapRb};

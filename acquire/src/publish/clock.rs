@@ -13,13 +13,13 @@
 use std::sync::atomic::{AtomicU64, Ordering};
 use std::sync::{Arc, Mutex};
 
-use hal::clock_model::{ClockModel, ClockModelConfig, ClockTracker};
-use iceoryx2::port::publisher::Publisher;
-use iceoryx2::prelude::*;
 use contract::clock::{open_or_create, ClockModelsSample, ClockService};
 use contract::schema::IpcService;
 use contract::IpcError;
+use hal::clock_model::{ClockModel, ClockModelConfig, ClockTracker};
 use hal::host_clock::monotonic_ns;
+use iceoryx2::port::publisher::Publisher;
+use iceoryx2::prelude::*;
 
 /// A model moved "notably" when its prediction now differs by more than this, seconds.
 pub const NOTABLE_SHIFT_S: f64 = 100e-6;

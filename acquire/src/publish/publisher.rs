@@ -20,15 +20,15 @@ use serde::Serialize;
 
 use super::cleanup::StaleCleanup;
 use super::clock::ClockPublisher;
+use super::status::StatusPublisher;
+use crate::lidar::PacketSlot;
 use contract::lidar_batch::{BatchPacketFields, LidarBatchWriter};
 use contract::schema::{
     self, mode_code, CameraFrameHeader, IpcService, LidarBatchHeader, ServiceLayout,
     PUBLISHER_LOANED_SAMPLES, SUBSCRIBER_BORROWED_SAMPLES,
 };
-use super::status::StatusPublisher;
-use crate::lidar::PacketSlot;
-use hal::host_clock::monotonic_ns;
 use contract::{IpcError, MAX_DATAGRAM_BYTES};
+use hal::host_clock::monotonic_ns;
 
 /// Failures of one publisher are logged at most this often (with the count in between).
 pub const FAILURE_LOG_INTERVAL: Duration = Duration::from_secs(10);

@@ -6,12 +6,12 @@
 //! document that does not fit is counted and not sent, never cut. The service keeps the
 //! latest sample as history, so a subscriber that connects gets it at once.
 
-use hal::host_clock::monotonic_ns;
-use iceoryx2::port::publisher::Publisher;
-use iceoryx2::prelude::*;
 use contract::schema::{self, IpcService};
 use contract::status::{StatusHeader, StatusService, MAX_STATUS_BYTES, STATUS_BUFFER};
 use contract::IpcError;
+use hal::host_clock::monotonic_ns;
+use iceoryx2::port::publisher::Publisher;
+use iceoryx2::prelude::*;
 
 /// The daemon's publisher of `<prefix>/daemon/status`.
 pub struct StatusPublisher {
@@ -124,4 +124,3 @@ impl StatusPublisher {
         }
     }
 }
-

@@ -32,9 +32,9 @@ use serde::{Deserialize, Serialize};
 use serde_json::json;
 
 use super::{pcap_tail, ActiveRun};
+use crate::lidar::{PacketConsumer, PacketSlot, Waker};
 use crate::publish::clock::{ClockFeed, SharedClockModel};
 use crate::publish::LidarPublisher;
-use crate::lidar::{PacketConsumer, PacketSlot, Waker};
 
 /// Longest the thread sleeps without a datagram or a command: a lap of its loop (one
 /// heartbeat) takes at most this long plus the work of the lap.

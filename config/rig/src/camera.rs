@@ -93,6 +93,8 @@ mod tests {
         let after = camera.sensors.get(SensorId::S0);
         assert_eq!((after.width, after.height), (808, 616));
         assert!((after.fx - before.fx * 808.0 / f64::from(before.width)).abs() < 1e-9);
-        assert!((after.cx - ((before.cx + 0.5) * 808.0 / f64::from(before.width) - 0.5)).abs() < 1e-9);
+        assert!(
+            (after.cx - ((before.cx + 0.5) * 808.0 / f64::from(before.width) - 0.5)).abs() < 1e-9
+        );
     }
 }

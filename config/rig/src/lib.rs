@@ -13,4 +13,6 @@ pub mod camera;
 pub mod lidar;
 
 pub use camera::{bayer_pattern, head_model, lens_of, scale_camera, video_mode};
-pub use lidar::{calibration, configured_calibration, velodyne_model, CalibrationChoice, CalibrationError};
+pub use lidar::{
+    calibration, configured_calibration, velodyne_model, CalibrationChoice, CalibrationError,
+};

@@ -115,8 +115,12 @@ mod tests {
         let (_, choice) =
             calibration(Model::Hdl64eS2, None, Some(bundled_32.clone())).expect("streamed");
         assert_eq!(choice, CalibrationChoice::Streamed);
-        let e = calibration(Model::Hdl64eS2, Some(Path::new("/no/such.yaml")), Some(bundled_32))
-            .expect_err("a named file must exist");
+        let e = calibration(
+            Model::Hdl64eS2,
+            Some(Path::new("/no/such.yaml")),
+            Some(bundled_32),
+        )
+        .expect_err("a named file must exist");
         assert!(e.to_string().contains("/no/such.yaml"), "{e}");
     }
 

@@ -5,19 +5,19 @@
 
 use anyhow::Context;
 use config::camera::{CameraConfig, SensorId};
+use hal::frames::PlanarPose;
+use hal::ladybug::BayerPattern;
+use opencv::core::{Mat, CV_8UC1};
+use opencv::imgproc;
+use opencv::prelude::*;
 use sim::camera::appearance::Appearance;
 use sim::camera::render::ViewScratch;
 use sim::camera::{Exposure, Scene, SensorView};
 use sim::world::PathSpec;
-use hal::frames::PlanarPose;
-use hal::ladybug::BayerPattern;
 use sim::{Marker, RayCaster, Texture, TextureKind, Wall, World};
-use opencv::core::{Mat, CV_8UC1};
-use opencv::imgproc;
-use opencv::prelude::*;
 
-use rig::head_model;
 use fusion::camera::decode::{bgr_conversion_code, interleave_planes};
+use rig::head_model;
 
 /// Height of the platform origin above the floor (the LIDAR centre), metres.
 const PLATFORM_HEIGHT_M: f64 = 0.934;
@@ -139,13 +139,8 @@ impl RangeCamera {
         let mut mosaic = Mat::default();
         interleave_planes(&planes, &mut mosaic)?;
         let mut bgr = Mat::default();
-        imgproc::cvt_color(
-            &mosaic,
-            &mut bgr,
-            bgr_conversion_code(self.bayer),
-            0,
-        )
-        .context("demosaic")?;
+        imgproc::cvt_color(&mosaic, &mut bgr, bgr_conversion_code(self.bayer), 0)
+            .context("demosaic")?;
         Ok(bgr)
     }
 }

@@ -45,7 +45,6 @@ pub struct TruthReport {
     pub unmatched_frames: usize,
 }
 
-
 /// Compares `run` with the truth in `truth_dir`.
 pub fn compare(run: &FusionRun, truth: &TruthDir) -> Result<TruthReport, TruthReadError> {
     let frames: HashMap<(u32, usize), TruePose> = read_camera_frames(&truth.camera_frames_csv())?
@@ -53,7 +52,13 @@ pub fn compare(run: &FusionRun, truth: &TruthDir) -> Result<TruthReport, TruthRe
         .map(|r| {
             let [x, y, z, w] = r.rotation_xyzw;
             let rotation = UnitQuaternion::from_quaternion(Quaternion::new(w, x, y, z));
-            ((r.sequence, r.sensor), TruePose { centre: r.centre, rotation })
+            (
+                (r.sequence, r.sensor),
+                TruePose {
+                    centre: r.centre,
+                    rotation,
+                },
+            )
         })
         .collect();
     let landmarks: HashMap<u32, [f64; 2]> = read_landmarks(&truth.landmarks_csv())?
@@ -154,7 +159,12 @@ pub fn write_truth_tum(
     let a = (sy - b * sx) / n;
     let trajectory: Vec<(f64, [f64; 4])> = read_platform_tum(&truth.platform_tum())?
         .into_iter()
-        .map(|p| (p.t_s, [p.position[0], p.position[1], p.position[2], p.yaw_rad]))
+        .map(|p| {
+            (
+                p.t_s,
+                [p.position[0], p.position[1], p.position[2], p.yaw_rad],
+            )
+        })
         .collect();
     let mut out = String::new();
     let mut written = 0;

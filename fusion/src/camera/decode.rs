@@ -17,9 +17,9 @@
 //!   last entry, libdc1394's k = 0, top-left). It is fixed here; the colour layout of the
 //!   resulting mosaic is [`DecodeParams::bayer`] (default RGGB, the ROS driver's reading).
 
-pub use hal::ladybug::BayerPattern;
 use hal::ladybug::frame::Frame;
 use hal::ladybug::raw::RawFrame;
+pub use hal::ladybug::BayerPattern;
 use hal::ladybug::{ErrorKind, FrameError, Mode, PLANES, SENSORS};
 use opencv::core::{Mat, Scalar, CV_8UC1};
 use opencv::prelude::*;

@@ -4,8 +4,8 @@
 //! ([`SensorModel::pose_in_e`]), the same the simulator renders through, from the same
 //! configuration, so a simulated run round-trips the frame conventions exactly.
 
-use hal::ladybug::SENSORS;
 use hal::ladybug::SensorModel;
+use hal::ladybug::SENSORS;
 use nalgebra::{Matrix3, Rotation3, UnitQuaternion};
 
 use crate::smoother::se2::Pose2;
@@ -32,10 +32,7 @@ impl Rig {
     /// The pose of sensor `sensor` when the platform is at `pose`.
     pub fn sensor_pose(&self, sensor: usize, pose: &Pose2) -> Option<SensorPose> {
         let s = self.sensors.get(sensor)?;
-        let (r, centre) = s.pose_in_e(
-            pose.planar(),
-            self.platform_z_m,
-        );
+        let (r, centre) = s.pose_in_e(pose.planar(), self.platform_z_m);
         let m = Matrix3::from_fn(|i, j| r[i][j]);
         let rotation = UnitQuaternion::from_rotation_matrix(&Rotation3::from_matrix_unchecked(m));
         Some(SensorPose { rotation, centre })

@@ -9,9 +9,9 @@ use std::sync::atomic::{AtomicBool, Ordering};
 use std::sync::Arc;
 use std::time::{Duration, Instant};
 
+use config::Config;
 use contract::control::{client, Request};
 use contract::{CameraSubscriber, IpcError, LidarSubscriber, SubscriberCounts, Wake};
-use config::Config;
 use hal::source::CameraFrameMeta;
 
 use super::run::{FinishReport, FuseError, FusionRun};

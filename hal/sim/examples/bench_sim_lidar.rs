@@ -1,8 +1,8 @@
 //! The LIDAR simulator alone (no pcap, no truth files): simulated seconds per CPU second for
 //! the first SECONDS of the default run. `cargo run --release -p sim --example bench_sim_lidar
 //! [-- SECONDS]`
-use sim::{HostTimeline, LidarSimConfig, LidarSimulator, Trajectory, TrajectoryConfig, World};
 use hal::velodyne::Calibration;
+use sim::{HostTimeline, LidarSimConfig, LidarSimulator, Trajectory, TrajectoryConfig, World};
 
 fn main() {
     let seconds: f64 = std::env::args()

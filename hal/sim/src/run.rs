@@ -16,16 +16,16 @@ use serde::{Deserialize, Serialize};
 use thiserror::Error;
 
 use super::camera::{CameraSimConfig, CameraSimError, CameraSimulator};
-use hal::ladybug::HeadModel;
-use hal::record::RunDir;
 use super::lidar::{LidarSimConfig, LidarSimulator};
 use super::rng::mix64;
 use super::trajectory::{Trajectory, TrajectoryConfig, TrajectoryError};
 use super::truth::{self, PLATFORM_RATE_HZ, SURVEY_SIGMA_M};
 use super::world::{World, WorldError};
 use super::world_file::WorldFileError;
+use hal::ladybug::HeadModel;
 use hal::pcap::{PcapWriteError, PcapWriter, PcapWriterOptions};
 use hal::record::frame_store::{FrameStoreError, FrameStoreWriter, RecordMeta};
+use hal::record::RunDir;
 use hal::source::CameraSource;
 use hal::velodyne::calibration::Calibration;
 use hal::velodyne::packet::PAYLOAD_LEN;
@@ -457,8 +457,14 @@ mod tests {
         write_run(&b, &world, &cal, &config, "[lidar]\n", None).expect("run b");
         for (x, y) in [
             (run.lidar_pcap(), RunDir::new(&b).lidar_pcap()),
-            (run.truth().platform_tum(), RunDir::new(&b).truth().platform_tum()),
-            (run.truth().survey_csv(), RunDir::new(&b).truth().survey_csv()),
+            (
+                run.truth().platform_tum(),
+                RunDir::new(&b).truth().platform_tum(),
+            ),
+            (
+                run.truth().survey_csv(),
+                RunDir::new(&b).truth().survey_csv(),
+            ),
         ] {
             assert_eq!(std::fs::read(&x).expect("a"), std::fs::read(&y).expect("b"));
         }

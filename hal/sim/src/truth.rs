@@ -244,10 +244,9 @@ fn csv_field<T: std::str::FromStr>(
     fields: &[String],
     k: usize,
 ) -> Result<T, TruthReadError> {
-    fields
-        .get(k)
-        .and_then(|f| f.parse().ok())
-        .ok_or_else(|| TruthReadError::new(path, line, format!("field {} missing or malformed", k + 1)))
+    fields.get(k).and_then(|f| f.parse().ok()).ok_or_else(|| {
+        TruthReadError::new(path, line, format!("field {} missing or malformed", k + 1))
+    })
 }
 
 /// Reads `camera_frames.csv` ([`CAMERA_FRAMES_HEADER`]).
@@ -255,8 +254,15 @@ pub fn read_camera_frames(path: &Path) -> Result<Vec<CameraFrameRow>, TruthReadE
     let mut out = Vec::new();
     for (line, f) in csv_rows(path)? {
         let sensor: String = csv_field(path, line, &f, 2)?;
-        let Some(sensor) = sensor.strip_prefix('s').and_then(|s| s.parse::<usize>().ok()) else {
-            return Err(TruthReadError::new(path, line, format!("sensor `{sensor}` is not s0..s5")));
+        let Some(sensor) = sensor
+            .strip_prefix('s')
+            .and_then(|s| s.parse::<usize>().ok())
+        else {
+            return Err(TruthReadError::new(
+                path,
+                line,
+                format!("sensor `{sensor}` is not s0..s5"),
+            ));
         };
         let v: Vec<f64> = (5..12)
             .map(|k| csv_field(path, line, &f, k))
@@ -299,7 +305,10 @@ pub fn read_platform_tum(path: &Path) -> Result<Vec<PlatformSample>, TruthReadEr
         if l.starts_with('#') || l.trim().is_empty() {
             continue;
         }
-        let v: Vec<f64> = l.split_whitespace().filter_map(|x| x.parse().ok()).collect();
+        let v: Vec<f64> = l
+            .split_whitespace()
+            .filter_map(|x| x.parse().ok())
+            .collect();
         if v.len() != 8 {
             return Err(TruthReadError::new(path, i + 1, "expected 8 numbers"));
         }
@@ -393,7 +402,8 @@ mod tests {
         let mut out = Vec::new();
         writeln!(out, "{CAMERA_FRAMES_HEADER}").expect("header");
         let r = [[0.0, -1.0, 0.0], [1.0, 0.0, 0.0], [0.0, 0.0, 1.0]];
-        write_camera_frame_rows(&mut out, 7, 42, 10.5, 10.52, &[(r, [1.0, 2.0, 3.0])]).expect("rows");
+        write_camera_frame_rows(&mut out, 7, 42, 10.5, 10.52, &[(r, [1.0, 2.0, 3.0])])
+            .expect("rows");
         std::fs::write(&path, out).expect("write");
         let rows = read_camera_frames(&path).expect("read");
         assert_eq!(rows.len(), 1);
@@ -409,8 +419,11 @@ mod tests {
         let e = read_camera_frames(&path).expect_err("bad sensor");
         assert_eq!(e.line, 2, "{e}");
         let tum = dir.path().join("platform.tum");
-        std::fs::write(&tum, "# t x y z qx qy qz qw\n1.5 1 2 0.934 0 0 0.5 0.8660254037844386\n")
-            .expect("write");
+        std::fs::write(
+            &tum,
+            "# t x y z qx qy qz qw\n1.5 1 2 0.934 0 0 0.5 0.8660254037844386\n",
+        )
+        .expect("write");
         let samples = read_platform_tum(&tum).expect("tum");
         assert!((samples[0].yaw_rad - std::f64::consts::FRAC_PI_3).abs() < 1e-9);
         assert_eq!(samples[0].position, [1.0, 2.0, 0.934]);

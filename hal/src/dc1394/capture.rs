@@ -81,10 +81,10 @@ pub use live::Dc1394Source;
 mod live {
     use super::*;
     use crate::dc1394::camera::{Capture, Context};
-    use crate::host_clock::{monotonic_ns, realtime_ns};
     use crate::dc1394::info::{CameraDescription, Format7Setup};
     use crate::dc1394::settings::CaptureSettings;
     use crate::dc1394::Error;
+    use crate::host_clock::{monotonic_ns, realtime_ns};
     use crate::ladybug::frame::Frame;
     use crate::ladybug::frame_meta_fields;
     use crate::ladybug::sequence::SequenceTracker;

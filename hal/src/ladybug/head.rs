@@ -128,7 +128,6 @@ impl FromStr for BayerPattern {
     }
 }
 
-
 /// The whole head: the six sensors (truthcart s0..s5), where each one's planes go in the
 /// frame, and the colour filter of their mosaics.
 #[derive(Debug, Clone, PartialEq)]
@@ -152,7 +151,6 @@ impl HeadModel {
         }
     }
 }
-
 
 #[cfg(test)]
 mod tests {

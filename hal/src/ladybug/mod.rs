@@ -23,8 +23,8 @@
 //! HAL, in decoding).
 
 pub mod cycle_time;
-pub mod frame;
 pub mod file_source;
+pub mod frame;
 pub mod frame_file;
 pub mod head;
 pub mod jpeg;

@@ -630,9 +630,9 @@ impl PointDecoder {
 
 #[cfg(test)]
 pub(crate) mod tests {
-    use crate::test_files::*;
     use super::super::packet::{BlockRepr, MalformedKind, Repr, ReturnRepr, PAYLOAD_LEN};
     use super::*;
+    use crate::test_files::*;
 
     /// A single-return 64E packet at azimuth `az0` advancing `step` per firing, every laser
     /// returning `raw`.

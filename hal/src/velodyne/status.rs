@@ -664,9 +664,9 @@ impl StatusCycleAssembler {
 
 #[cfg(test)]
 mod tests {
-    use crate::test_files::*;
     use super::super::calibration::CalibrationTolerance;
     use super::*;
+    use crate::test_files::*;
 
     fn sztaki() -> Calibration {
         Calibration::from_db_xml(SZTAKI_XML).expect("sztaki")

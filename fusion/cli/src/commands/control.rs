@@ -4,8 +4,8 @@ use std::path::PathBuf;
 use std::process::ExitCode;
 use std::time::Duration;
 
-use contract::control::{client, Request, Status};
 use clap::Args;
+use contract::control::{client, Request, Status};
 use serde_json::Value;
 
 /// Options shared by `start`, `stop` and `status`.

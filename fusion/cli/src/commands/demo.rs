@@ -11,9 +11,9 @@ use std::path::{Path, PathBuf};
 use std::process::{Child, Command, ExitCode, Stdio};
 use std::time::{Duration, Instant};
 
-use contract::control::{client, Request};
 use anyhow::{bail, Context};
 use clap::Args;
+use contract::control::{client, Request};
 use indicatif::{ProgressBar, ProgressStyle};
 use serde_json::Value;
 

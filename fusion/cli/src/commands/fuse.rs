@@ -10,11 +10,11 @@ use anyhow::Context;
 use clap::Args;
 use serde::Serialize;
 
+use crate::truth::{compare, write_truth_tum, TruthReport};
 use fusion::fuse::live::run_live;
 use fusion::fuse::offline::feed_run_dir;
 use fusion::fuse::setup::setup_from_config;
 use fusion::fuse::store::RunDatabase;
-use crate::truth::{compare, write_truth_tum, TruthReport};
 use fusion::fuse::FusionRun;
 
 /// How often the database receives what the run added: a crash loses at most this much.

@@ -13,7 +13,6 @@ use std::sync::atomic::{AtomicBool, Ordering};
 use std::sync::Arc;
 use std::time::{Duration, Instant};
 
-use hal::host_clock::monotonic_ns;
 use ::contract::{
     CameraSubscriber, ClockSubscriber, IpcError, LidarSubscriber, StatusSubscriber,
     SubscriberCounts, Wake,
@@ -22,6 +21,7 @@ use anyhow::Context;
 use clap::{Args, Subcommand};
 use config::IpcConfig;
 use hal::clock_model::ClockModel;
+use hal::host_clock::monotonic_ns;
 use serde::Serialize;
 use serde_json::json;
 

@@ -4,12 +4,12 @@ use std::net::SocketAddr;
 use std::path::PathBuf;
 use std::process::ExitCode;
 
+use ::sim::{write_run, SimRunConfig, World};
 use anyhow::{bail, Context};
 use clap::Subcommand;
 use hal::pcap::{PcapLidarSource, VELODYNE_DATA_PORT};
 use hal::record::RunDir;
 use hal::source::{stream_lidar, StreamConfig};
-use ::sim::{write_run, SimRunConfig, World};
 use hal::velodyne::Calibration;
 
 /// `truthcart sim ...`
@@ -142,8 +142,8 @@ fn marker_range(
     id: u32,
     config_path: Option<&std::path::Path>,
 ) -> anyhow::Result<ExitCode> {
-    use fusion::markers::{Dictionary, MarkerDetector};
     use crate::marker_range;
+    use fusion::markers::{Dictionary, MarkerDetector};
     use std::io::Write;
 
     for &s in sizes {
@@ -260,8 +260,8 @@ pub fn run(cmd: SimCommand) -> anyhow::Result<ExitCode> {
             let snapshot = cart
                 .to_toml()
                 .map_err(|e| anyhow::anyhow!("config snapshot: {e}"))?;
-            let head = (!lidar_only)
-                .then(|| rig::head_model(&cart.camera, resolution.0, resolution.1));
+            let head =
+                (!lidar_only).then(|| rig::head_model(&cart.camera, resolution.0, resolution.1));
             let summary = write_run(&out, &world, &calibration, &sim, &snapshot, head.as_ref())
                 .with_context(|| format!("simulating a run into {}", out.display()))?;
             println!(

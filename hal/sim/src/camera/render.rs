@@ -19,10 +19,9 @@
 
 use super::super::raycast::{RayCaster, Segment, Surface};
 use super::super::rng::mix64;
+use super::appearance::Appearance;
 use hal::frames::PlanarPose;
 use hal::ladybug::head::{BayerCells, SensorModel};
-use super::appearance::Appearance;
-
 
 /// No segment in an azimuth bin's boundary ray (open space).
 const NO_SEGMENT: u32 = u32::MAX;

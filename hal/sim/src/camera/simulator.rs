@@ -16,16 +16,16 @@ use super::super::raycast::RayCaster;
 use super::super::rng::mix64;
 use super::super::run::HostTimeline;
 use super::super::trajectory::Trajectory;
-use hal::frames::PlanarPose;
 use super::super::world::World;
 use super::appearance::Appearance;
 use super::clock::{CameraClock, CameraClockConfig};
 use super::jpeg::{GrayJpegEncoder, JpegError};
+use super::render::{Exposure, Scene, SensorView, ViewScratch};
+use hal::frames::PlanarPose;
+use hal::ladybug::frame::{emit_frame, planes_in_storage_order, ImageInfo, STAMP_MASK};
+use hal::ladybug::HeadModel;
 #[cfg(test)]
 use hal::ladybug::Lens;
-use super::render::{Exposure, Scene, SensorView, ViewScratch};
-use hal::ladybug::HeadModel;
-use hal::ladybug::frame::{emit_frame, planes_in_storage_order, ImageInfo, STAMP_MASK};
 use hal::ladybug::{CycleTime, FrameError, Mode, PLANES, SENSORS};
 use hal::source::camera::copy_frame;
 use hal::source::{CameraFrameMeta, CameraSource};
@@ -419,10 +419,10 @@ impl CameraSource for CameraSimulator {
 
 #[cfg(test)]
 mod tests {
-    use hal::ladybug::SensorModel;
     use super::*;
-    use hal::ladybug::frame::{Frame, Repr};
     use crate::trajectory::TrajectoryConfig;
+    use hal::ladybug::frame::{Frame, Repr};
+    use hal::ladybug::SensorModel;
 
     /// Six sensors yawed 72 degrees apart around the horizon (the sixth looking up), at a
     /// test resolution.

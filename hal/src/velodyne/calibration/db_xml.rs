@@ -276,9 +276,9 @@ pub fn parse(text: &str, path: Option<&Path>) -> Result<Calibration, Calibration
 
 #[cfg(test)]
 mod tests {
-    use crate::test_files::*;
     use super::super::CalibrationTolerance;
     use super::*;
+    use crate::test_files::*;
 
     fn sztaki_xml_text() -> String {
         std::fs::read_to_string(SZTAKI_XML).expect("read sztaki xml")

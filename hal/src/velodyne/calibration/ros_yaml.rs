@@ -411,9 +411,9 @@ impl Calibration {
 
 #[cfg(test)]
 mod tests {
-    use crate::test_files::*;
     use super::super::CalibrationTolerance;
     use super::*;
+    use crate::test_files::*;
 
     #[test]
     fn sztaki_yaml_parses() {
