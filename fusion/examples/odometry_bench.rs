@@ -18,7 +18,7 @@ use std::io::{BufReader, BufWriter, Read, Write};
 use std::path::Path;
 use std::time::Instant;
 
-use fusion::odometry::replay::MIN_SCAN_POINTS;
+use fusion::odometry::capture::MIN_SCAN_POINTS;
 use fusion::odometry::trajectory::{write_tum, StampedPose};
 use fusion::odometry::{points_from_scan, scan_end_us, Odometry, OdometryConfig, TimedPoint};
 use hal::pcap::{PcapFile, VELODYNE_DATA_PORT};
@@ -47,7 +47,7 @@ fn export(pcap: &Path, out: &Path, calibration: &Calibration) -> anyhow::Result<
     let model = Model::Hdl64eS2;
     let mut assembler = ScanAssembler::new(model, calibration, ScanConfig::default())?;
     let mut clock = SensorClockUnwrapper::new();
-    // Host time of a sensor time: the same least-squares line as the replay, fitted here
+    // Host time of a sensor time: the same least-squares line as the capture odometry, fitted here
     // over (sensor, host) pairs, applied after the pass.
     let last_firing_us = model.firing_offset_us(BLOCKS_PER_PACKET - 1, RETURNS_PER_BLOCK - 1);
     let mut pairs: Vec<(f64, f64)> = Vec::new();

@@ -9,7 +9,7 @@ use std::path::{Path, PathBuf};
 use std::process::Command;
 use std::sync::OnceLock;
 
-use fusion::odometry::replay::odometry_from_pcap;
+use fusion::odometry::capture::odometry_from_pcap;
 use fusion::odometry::trajectory::{drift, read_tum, Drift};
 use fusion::odometry::OdometryConfig;
 use hal::velodyne::Calibration;

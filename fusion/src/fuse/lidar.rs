@@ -18,7 +18,7 @@ use hal::velodyne::{
 
 use hal::clock_model::{ClockModel, ClockModelConfig, ClockTracker};
 
-use crate::odometry::replay::{ClockFit, MIN_SCAN_POINTS};
+use crate::odometry::capture::{ClockFit, MIN_SCAN_POINTS};
 use crate::odometry::{points_from_scan, scan_end_us, Odometry, OdometryConfig, ScanOdometry};
 
 /// Sensor time the clock fit spans, seconds: longer than any run.

@@ -21,11 +21,11 @@
 //! The cart is planar, but registration is 6-DoF: roll, pitch and height are estimated (and
 //! used to deskew), and marginalised out of the reported motion.
 
+pub mod capture;
 pub mod deskew;
 pub mod map;
 pub mod planar;
 pub mod register;
-pub mod replay;
 pub mod threshold;
 pub mod trajectory;
 pub mod voxel;

@@ -10,7 +10,7 @@ use clap::Args;
 use hal::velodyne::Calibration;
 use serde::Serialize;
 
-use fusion::odometry::replay::odometry_from_pcap;
+use fusion::odometry::capture::odometry_from_pcap;
 use fusion::odometry::trajectory::write_tum;
 use fusion::odometry::OdometryConfig;
 

@@ -1,7 +1,7 @@
 //! Odometry over a recorded capture: pcap in, one pose per scan on the host timeline out.
 //!
 //! Scans carry the sensor's own clock (unwrapped microseconds past the hour); the capture's
-//! record times are the host's receive times. The offline replay maps one onto the other
+//! record times are the host's receive times. The capture odometry maps one onto the other
 //! with a least-squares line over every packet (offset and rate), so the poses land on the
 //! same host timeline as everything else in the run directory. The host stamp is the
 //! receive time of a packet's last firing, so the mapping includes the network latency (a
@@ -21,9 +21,9 @@ use thiserror::Error;
 use super::trajectory::StampedPose;
 use super::{points_from_scan, scan_end_us, Odometry, OdometryConfig, ScanOdometry};
 
-/// Why a capture could not be replayed.
+/// Why the odometry of a capture could not be run.
 #[derive(Debug, Error)]
-pub enum ReplayError {
+pub enum CaptureError {
     /// The capture could not be read.
     #[error(transparent)]
     Pcap(#[from] PcapReadError),
@@ -173,7 +173,7 @@ pub fn odometry_from_pcap(
     path: &Path,
     calibration: &Calibration,
     config: OdometryConfig,
-) -> Result<CaptureOdometry, ReplayError> {
+) -> Result<CaptureOdometry, CaptureError> {
     let file = PcapFile::open(path)?;
     let model = Model::Hdl64eS2;
     let mut assembler = ScanAssembler::new(model, calibration, ScanConfig::default())?;
@@ -228,7 +228,7 @@ pub fn odometry_from_pcap(
         run(scan, &mut out, &mut odometry, &mut assembler);
     }
     if out.packets == 0 {
-        return Err(ReplayError::Empty(path.to_owned()));
+        return Err(CaptureError::Empty(path.to_owned()));
     }
     out.decode_time = t_start.elapsed().saturating_sub(out.odometry_time);
     out.clock = fitter.fit();
