@@ -11,19 +11,19 @@ use std::collections::VecDeque;
 use std::time::{Duration, Instant};
 
 use hal::source::CameraFrameMeta;
-use hal::velodyne::packet::Packet;
 use hal::velodyne::Calibration;
-use nalgebra::Matrix3;
 
-use crate::markers::MarkerMeasurement;
 use crate::odometry::OdometryConfig;
 use crate::smoother::batch::LmParams;
-use crate::smoother::se2::Pose2;
 
 use super::camera::{CameraFront, CameraFrontError, CameraFrontStats};
+use super::camera_clock::CameraClock;
+use super::gaps::GapLog;
 use super::geotag::Rig;
 use super::graph::{GraphConfig, GraphError, KeyframeFactor, KeyframeOutcome, RunGraph};
+use super::host_clock_steps::HostClockSteps;
 use super::lidar::LidarFront;
+use super::records::{FrameRecord, GapRecord, KeyframeRecord, NewRecords, PoseRecord, Tag, Taken};
 
 /// The Ladybug3's delay from exposure to host arrival: sensor readout plus the frame's bytes
 /// crossing the IEEE-1394b bus (S800 isochronous payload, ~80 MB/s). The same figures the
@@ -33,126 +33,26 @@ pub const READOUT_S: f64 = 0.004;
 /// Bytes per second of the bus (see [`READOUT_S`]).
 pub const BUS_BYTES_PER_S: f64 = 80e6;
 
-/// A gap in LIDAR data longer than this is recorded (a scan is 100 ms; a packet 0.29 ms).
-const LIDAR_GAP: Duration = Duration::from_millis(50);
-/// Host stamps of consecutive datagrams disagreeing with the LIDAR's own clock by more than
-/// this are a host clock step or a delivery delay (told apart by the next datagram), not
-/// receive jitter (kernel receive stamps jitter by well under a millisecond).
-const HOST_STEP: Duration = Duration::from_millis(50);
-/// The Velodyne's timestamp counts microseconds past the hour.
-const HOUR_US: i64 = 3_600_000_000;
-
-/// A datagram held back by [`FusionRun::watch_lidar_stamps`].
-struct HeldDatagram {
-    t_host_ns: u64,
-    payload: Vec<u8>,
-    /// How far its host stamp ran ahead of the LIDAR's clock, seconds.
-    step_s: f64,
-    /// The previous datagram's host stamp, and the LIDAR time between the two.
-    last_host_ns: u64,
-    sensor_dt_s: f64,
-}
-
 /// Everything a fusion run is built from.
 pub struct FuseSetup {
+    /// The LIDAR's calibration.
     pub calibration: Calibration,
+    /// The LIDAR odometry's settings.
     pub odometry: OdometryConfig,
+    /// The camera front end (decoder, marker detector, keyframe selector).
     pub camera: CameraFront,
+    /// The camera head on the platform.
     pub rig: Rig,
+    /// The factor graph's settings.
     pub graph: GraphConfig,
+    /// The surveyed landmarks, by marker id.
     pub survey: std::collections::BTreeMap<u32, crate::smoother::se2::Point2>,
-    /// Sigma of a keyframe's bearing, radians, and of its range, metres.
+    /// Sigma of a keyframe's bearing, radians.
     pub sigma_bearing_rad: f64,
+    /// Sigma of a keyframe's range, metres.
     pub sigma_range_m: f64,
     /// Run the batch pass at the end.
     pub batch_after_run: bool,
-}
-
-/// A platform pose with its covariance (x, y, theta).
-#[derive(Debug, Clone, Copy, PartialEq)]
-pub struct Tag {
-    pub platform: Pose2,
-    pub covariance: Matrix3<f64>,
-}
-
-/// A camera frame as the run knows it.
-#[derive(Debug, Clone)]
-pub struct FrameRecord {
-    /// The fusion process's frame number, from 0.
-    pub frame_id: u64,
-    /// Host arrival stamp, ns.
-    pub t_host_ns: u64,
-    /// The camera's sequence id.
-    pub sequence: Option<u32>,
-    /// The camera's cycle-time stamp, ns within its 128 s cycle.
-    pub cycle_time_ns: Option<u64>,
-    /// Bytes of the frame.
-    pub len: usize,
-    /// The cycle-time stamp unwrapped, seconds (for the camera clock model).
-    pub cycle_s: Option<f64>,
-    /// Exposure on the LIDAR timeline, microseconds (once the LIDAR clock is known).
-    pub t_us: Option<f64>,
-    /// The tag when the frame was first tagged.
-    pub online: Option<Tag>,
-    /// The tag after the end-of-run batch pass.
-    pub final_tag: Option<Tag>,
-}
-
-/// A keyframe as it went into the graph.
-#[derive(Debug, Clone, Copy)]
-pub struct KeyframeRecord {
-    pub marker: u32,
-    pub pass: u32,
-    pub sensor: usize,
-    pub frame_id: u64,
-    pub t_us: f64,
-    pub run_frames: u32,
-    pub measurement: MarkerMeasurement,
-    /// `None` while it waits for the scan after its time.
-    pub outcome: Option<KeyframeOutcome>,
-}
-
-/// A smoother pose (one per registered scan).
-#[derive(Debug, Clone, Copy)]
-pub struct PoseRecord {
-    pub id: u64,
-    pub t_us: f64,
-    /// The pose's time on the host timeline, ns (through the LIDAR clock fit).
-    pub t_host_ns: u64,
-    /// The estimate when the pose was added.
-    pub online: Pose2,
-    /// The scan was degenerate (a direction held at the motion prior).
-    pub degenerate: bool,
-}
-
-/// What kind of gap.
-#[derive(Debug, Clone, Copy, PartialEq, Eq)]
-pub enum GapKind {
-    /// Camera frames lost (sequence jump or frames the source dropped).
-    Camera,
-    /// No LIDAR data for longer than a few packets.
-    Lidar,
-    /// A sensor or host clock went backwards or jumped.
-    Clock,
-}
-
-impl GapKind {
-    pub fn as_str(&self) -> &'static str {
-        match self {
-            GapKind::Camera => "camera",
-            GapKind::Lidar => "lidar",
-            GapKind::Clock => "clock",
-        }
-    }
-}
-
-/// A gap in the data.
-#[derive(Debug, Clone)]
-pub struct GapRecord {
-    pub kind: GapKind,
-    pub t_start_host_ns: u64,
-    pub t_end_host_ns: u64,
-    pub detail: String,
 }
 
 /// Where the time went, per stage.
@@ -171,28 +71,26 @@ pub struct StageTimes {
 /// The end-of-run pass's figures.
 #[derive(Debug, Clone, Copy, Default)]
 pub struct FinishReport {
+    /// The batch pass's error before it started.
     pub batch_initial_error: f64,
+    /// Its error at the end.
     pub batch_final_error: f64,
+    /// Its iterations.
     pub batch_iterations: usize,
+    /// Whether it ran at all (configured, and a graph to run on).
     pub batch_ran: bool,
-}
-
-/// New records since the last [`FusionRun::take_new`].
-#[derive(Debug, Default)]
-pub struct NewRecords<'a> {
-    pub frames: &'a [FrameRecord],
-    pub poses: &'a [PoseRecord],
-    pub keyframes: &'a [KeyframeRecord],
-    pub gaps: &'a [GapRecord],
 }
 
 /// Why the run stopped.
 #[derive(Debug, thiserror::Error)]
 pub enum FuseError {
+    /// The factor graph refused a factor or failed to solve.
     #[error(transparent)]
     Graph(#[from] GraphError),
+    /// The camera front end failed.
     #[error(transparent)]
     Camera(#[from] CameraFrontError),
+    /// The calibration does not fit the LIDAR model.
     #[error("LIDAR calibration: {0}")]
     Calibration(#[from] hal::velodyne::CalibrationError),
 }
@@ -213,23 +111,13 @@ pub struct FusionRun {
     tagged_upto: usize,
     poses: Vec<PoseRecord>,
     keyframes: Vec<KeyframeRecord>,
-    gaps: Vec<GapRecord>,
-    taken: (usize, usize, usize, usize),
-    last_datagram_host_ns: Option<u64>,
-    /// The LIDAR's own stamp of that datagram, microseconds past the hour.
-    last_datagram_sensor_us: Option<u32>,
-    /// The sum of the host clock steps seen so far, ns: subtracted from every host stamp
-    /// before it reaches the clock fits, so they stay on one timeline across a step.
-    host_step_ns: i64,
-    /// `host_step_ns` when each frame (by index) arrived.
-    frame_host_steps: Vec<i64>,
-    /// A datagram whose host stamp ran ahead of the LIDAR's clock, until the next one says
-    /// whether the host clock stepped. A frame arriving in that interval (a fraction of a
-    /// millisecond) is placed as if the clock had not stepped.
-    held: Option<HeldDatagram>,
-    last_sequence: Option<u32>,
-    last_frame_host_ns: Option<u64>,
-    camera_clock: super::camera_clock::CameraClock,
+    gaps: GapLog,
+    /// How much of each record [`FusionRun::take_new`] has handed out.
+    taken: Taken,
+    /// Host clock steps, found by the LIDAR's clock and taken out of every host stamp
+    /// before it reaches the clock fits.
+    host_steps: HostClockSteps,
+    camera_clock: CameraClock,
     /// Time per stage.
     pub times: StageTimes,
 }
@@ -250,29 +138,27 @@ impl FusionRun {
             tagged_upto: 0,
             poses: Vec::new(),
             keyframes: Vec::new(),
-            gaps: Vec::new(),
-            taken: (0, 0, 0, 0),
-            last_datagram_host_ns: None,
-            last_datagram_sensor_us: None,
-            host_step_ns: 0,
-            frame_host_steps: Vec::new(),
-            held: None,
-            last_sequence: None,
-            last_frame_host_ns: None,
-            camera_clock: Default::default(),
+            gaps: GapLog::new(),
+            taken: Taken::default(),
+            host_steps: HostClockSteps::new(),
+            camera_clock: CameraClock::default(),
             times: StageTimes::default(),
         })
     }
 
     /// One LIDAR datagram (UDP payload and host receive stamp).
     pub fn datagram(&mut self, t_host_ns: u64, payload: &[u8]) -> Result<(), FuseError> {
-        if let Some(held) = self.watch_lidar_stamps(t_host_ns, payload) {
-            self.lidar_datagram(unstep(held.t_host_ns, self.host_step_ns), &held.payload)?;
+        let rate = self.lidar.clock().rate;
+        let verdict = self
+            .host_steps
+            .datagram(t_host_ns, payload, rate, &mut self.gaps);
+        if let Some(held) = verdict.released {
+            self.lidar_datagram(held.t_fit_ns, &held.payload)?;
         }
-        if self.held.is_some() {
-            return Ok(());
+        match verdict.t_fit_ns {
+            Some(t_fit_ns) => self.lidar_datagram(t_fit_ns, payload),
+            None => Ok(()),
         }
-        self.lidar_datagram(unstep(t_host_ns, self.host_step_ns), payload)
     }
 
     /// A datagram, its host stamp on the clock fits' timeline, into the LIDAR front end, and
@@ -314,30 +200,12 @@ impl FusionRun {
     /// One camera frame: its bytes and what the camera source said about it.
     pub fn frame(&mut self, meta: &CameraFrameMeta, bytes: &[u8]) -> Result<(), FuseError> {
         let frame_id = self.frames.len() as u64;
-        if let Some(seq) = meta.sequence {
-            let missing = self
-                .last_sequence
-                .map_or(0, |last| seq.wrapping_sub(last).wrapping_sub(1));
-            let missing = if missing > 1_000_000 { 0 } else { missing };
-            let dropped = missing.max(meta.dropped);
-            if dropped > 0 {
-                let start = self.last_frame_host_ns.unwrap_or(meta.t_host_ns);
-                self.gap(
-                    GapKind::Camera,
-                    start,
-                    meta.t_host_ns,
-                    format!("{dropped} camera frames missing before sequence {seq}"),
-                );
-            }
-            self.last_sequence = Some(seq);
-        }
-        self.last_frame_host_ns = Some(meta.t_host_ns);
-        let t_fit_ns = unstep(meta.t_host_ns, self.host_step_ns);
+        self.gaps.camera_frame(meta);
+        let t_fit_ns = self.host_steps.frame(meta.t_host_ns);
         let cycle_s = meta
             .cycle_time
             .map(|c| self.camera_clock.observe(c.to_secs_f64(), t_fit_ns));
         let t_us = self.exposure_us(t_fit_ns, cycle_s, meta.len);
-        self.frame_host_steps.push(self.host_step_ns);
         self.frames.push(FrameRecord {
             frame_id,
             t_host_ns: meta.t_host_ns,
@@ -371,8 +239,8 @@ impl FusionRun {
     pub fn finish(&mut self) -> Result<FinishReport, FuseError> {
         // A datagram still held had no successor to tell a clock step from a delay: its
         // stamp is taken as it came.
-        if let Some(held) = self.held.take() {
-            self.lidar_datagram(unstep(held.t_host_ns, self.host_step_ns), &held.payload)?;
+        if let Some(held) = self.host_steps.finish() {
+            self.lidar_datagram(held.t_fit_ns, &held.payload)?;
         }
         let t0 = Instant::now();
         let steps = self.lidar.finish();
@@ -412,33 +280,45 @@ impl FusionRun {
 
     /// Records since the last call (frames once they have their online tag).
     pub fn take_new(&mut self) -> NewRecords<'_> {
-        let (f, p, k, g) = self.taken;
+        let from = self.taken;
         // Keyframes are handed out once their outcome is settled.
-        let k_end = self.keyframes[k..]
+        let keyframes_end = self.keyframes[from.keyframes..]
             .iter()
             .position(|r| r.outcome.is_none())
-            .map_or(self.keyframes.len(), |i| k + i);
-        self.taken = (self.tagged_upto, self.poses.len(), k_end, self.gaps.len());
+            .map_or(self.keyframes.len(), |i| from.keyframes + i);
+        let gaps = self.gaps.records();
+        self.taken = Taken {
+            frames: self.tagged_upto,
+            poses: self.poses.len(),
+            keyframes: keyframes_end,
+            gaps: gaps.len(),
+        };
         NewRecords {
-            frames: &self.frames[f..self.tagged_upto],
-            poses: &self.poses[p..],
-            keyframes: &self.keyframes[k..k_end],
-            gaps: &self.gaps[g..],
+            frames: &self.frames[from.frames..self.tagged_upto],
+            poses: &self.poses[from.poses..],
+            keyframes: &self.keyframes[from.keyframes..keyframes_end],
+            gaps: &gaps[from.gaps..],
         }
     }
 
-    /// Every frame, pose, keyframe and gap.
+    /// Every frame so far.
     pub fn frames(&self) -> &[FrameRecord] {
         &self.frames
     }
+
+    /// Every smoother pose so far.
     pub fn poses(&self) -> &[PoseRecord] {
         &self.poses
     }
+
+    /// Every keyframe so far.
     pub fn keyframes(&self) -> &[KeyframeRecord] {
         &self.keyframes
     }
+
+    /// Every gap so far.
     pub fn gaps(&self) -> &[GapRecord] {
-        &self.gaps
+        self.gaps.records()
     }
 
     /// The graph (estimates, factors, landmarks).
@@ -572,99 +452,7 @@ impl FusionRun {
 
     /// Frame `i`'s host stamp on the clock fits' timeline (before any host clock step).
     fn frame_fit_ns(&self, i: usize) -> u64 {
-        let step = self.frame_host_steps.get(i).copied().unwrap_or(0);
-        unstep(self.frames[i].t_host_ns, step)
-    }
-
-    /// Compares a datagram's host stamp with the LIDAR's own stamp against the previous
-    /// datagram's. The LIDAR clock runs on through a step of the host clock (NTP, an
-    /// operator setting the clock), so a host advance the LIDAR clock does not share is a
-    /// host clock step, recorded and taken out of later stamps; an advance both share is
-    /// missing data. Without this, a step of seconds bends the host-to-LIDAR clock fit and
-    /// every frame after it is tagged with a pose metres away.
-    ///
-    /// A stamp going backwards can only be a step. One jumping ahead can also be a delivery
-    /// delay (a stalled sender or receive path, then the backlog in a burst), which must not
-    /// move the timeline: such a datagram is held (`self.held`) until the next one, which
-    /// arrives on pace after a step and at once after a delay. Returns the held datagram
-    /// once that is decided, to be fed before this one.
-    fn watch_lidar_stamps(&mut self, t_host_ns: u64, payload: &[u8]) -> Option<HeldDatagram> {
-        // A malformed datagram has no usable stamp; the LIDAR front end counts it.
-        let sensor_us = Packet::new_checked(payload).ok()?.timestamp_us();
-        let last = self.last_datagram_host_ns.zip(self.last_datagram_sensor_us);
-        self.last_datagram_host_ns = Some(t_host_ns);
-        self.last_datagram_sensor_us = Some(sensor_us);
-        let (last_host_ns, last_sensor_us) = last?;
-        // Host seconds per LIDAR second: 1 on the cart, 1/N in a replay at N times real time.
-        let rate = match self.lidar.clock().rate {
-            r if r > 0.0 => r,
-            _ => 1.0,
-        };
-        let mut sensor_dt_us =
-            (i64::from(sensor_us) - i64::from(last_sensor_us)).rem_euclid(HOUR_US);
-        if sensor_dt_us > HOUR_US / 2 {
-            sensor_dt_us -= HOUR_US;
-        }
-        let sensor_dt_s = sensor_dt_us as f64 * 1e-6;
-        let host_dt_s = (i128::from(t_host_ns) - i128::from(last_host_ns)) as f64 * 1e-9;
-        let released = self.held.take().inspect(|held| {
-            // On pace: at least half the expected spacing after the held datagram.
-            if sensor_dt_us >= 0 && host_dt_s >= 0.5 * rate * sensor_dt_s {
-                self.host_step(
-                    held.step_s,
-                    last_host_ns,
-                    held.last_host_ns,
-                    held.sensor_dt_s,
-                );
-            } else {
-                log::warn!(
-                    "LIDAR datagrams reached the host {:.3} s late (then in a burst): a \
-                     delivery delay, not a clock step",
-                    held.step_s
-                );
-            }
-        });
-        if sensor_dt_us < 0 {
-            // Reordered datagrams (or a LIDAR clock reset): nothing to compare the host with.
-            return released;
-        }
-        let step_s = host_dt_s - rate * sensor_dt_s;
-        if step_s < -HOST_STEP.as_secs_f64() {
-            self.host_step(step_s, t_host_ns, last_host_ns, sensor_dt_s);
-        } else if step_s > HOST_STEP.as_secs_f64() {
-            self.held = Some(HeldDatagram {
-                t_host_ns,
-                payload: payload.to_vec(),
-                step_s,
-                last_host_ns,
-                sensor_dt_s,
-            });
-        } else if sensor_dt_s > LIDAR_GAP.as_secs_f64() {
-            self.gap(
-                GapKind::Lidar,
-                last_host_ns,
-                t_host_ns,
-                format!("no LIDAR data for {sensor_dt_s:.3} s"),
-            );
-        }
-        released
-    }
-
-    /// Records a host clock step of `step_s` between host stamps `a_ns` and `b_ns` of two
-    /// datagrams `sensor_dt_s` apart on the LIDAR's clock, and takes it out of later stamps.
-    fn host_step(&mut self, step_s: f64, a_ns: u64, b_ns: u64, sensor_dt_s: f64) {
-        self.host_step_ns += (step_s * 1e9).round() as i64;
-        self.gap(
-            GapKind::Clock,
-            a_ns.min(b_ns),
-            a_ns.max(b_ns),
-            format!(
-                "the host clock stepped {step_s:+.3} s between two LIDAR datagrams {:.3} ms \
-                 apart on the LIDAR's clock; later host stamps are moved back onto the \
-                 timeline before the step",
-                sensor_dt_s * 1e3
-            ),
-        );
+        self.host_steps.frame_fit_ns(i, self.frames[i].t_host_ns)
     }
 
     fn tag_at(&self, t_us: f64) -> Option<Tag> {
@@ -673,19 +461,4 @@ impl FusionRun {
             covariance,
         })
     }
-
-    fn gap(&mut self, kind: GapKind, t_start_host_ns: u64, t_end_host_ns: u64, detail: String) {
-        log::warn!("{} gap: {detail}", kind.as_str());
-        self.gaps.push(GapRecord {
-            kind,
-            t_start_host_ns,
-            t_end_host_ns,
-            detail,
-        });
-    }
-}
-
-/// A host stamp with the host clock steps `step_ns` taken out.
-fn unstep(t_host_ns: u64, step_ns: i64) -> u64 {
-    u64::try_from(i128::from(t_host_ns) - i128::from(step_ns)).unwrap_or(0)
 }

@@ -25,7 +25,8 @@ use crate::database::{
     SensorRow, FILE_NAME,
 };
 
-use super::run::{FrameRecord, FusionRun, GapKind, Tag};
+use super::records::{FrameRecord, GapKind, Tag};
+use super::run::FusionRun;
 use super::survey::SurveyedMarker;
 
 /// The database of one run, written as the run goes.
