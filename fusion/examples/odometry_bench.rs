@@ -18,15 +18,13 @@ use std::io::{BufReader, BufWriter, Read, Write};
 use std::path::Path;
 use std::time::Instant;
 
+use fusion::clock::LidarClock;
 use fusion::odometry::capture::MIN_SCAN_POINTS;
 use fusion::odometry::trajectory::{write_tum, StampedPose};
 use fusion::odometry::{points_from_scan, scan_end_us, Odometry, OdometryConfig, TimedPoint};
 use hal::pcap::{PcapFile, VELODYNE_DATA_PORT};
 use hal::velodyne::packet::Packet;
-use hal::velodyne::{
-    Calibration, Model, ScanAssembler, ScanConfig, SensorClockUnwrapper, BLOCKS_PER_PACKET,
-    RETURNS_PER_BLOCK,
-};
+use hal::velodyne::{Calibration, Model, ScanAssembler, ScanConfig};
 
 const MAGIC: &[u8; 8] = b"TCSCANS1";
 
@@ -46,11 +44,9 @@ fn export(pcap: &Path, out: &Path, calibration: &Calibration) -> anyhow::Result<
     let file = PcapFile::open(pcap)?;
     let model = Model::Hdl64eS2;
     let mut assembler = ScanAssembler::new(model, calibration, ScanConfig::default())?;
-    let mut clock = SensorClockUnwrapper::new();
-    // Host time of a sensor time: the same least-squares line as the capture odometry, fitted here
-    // over (sensor, host) pairs, applied after the pass.
-    let last_firing_us = model.firing_offset_us(BLOCKS_PER_PACKET - 1, RETURNS_PER_BLOCK - 1);
-    let mut pairs: Vec<(f64, f64)> = Vec::new();
+    // Host time of a sensor time: the capture odometry's LIDAR clock, fitted to every packet,
+    // applied after the pass.
+    let mut clock = LidarClock::new(model);
     let mut scans: Vec<(f64, Vec<TimedPoint>)> = Vec::new();
     let mut keep = |scan: hal::velodyne::Scan| {
         if scan.points.len() >= MIN_SCAN_POINTS {
@@ -59,8 +55,7 @@ fn export(pcap: &Path, out: &Path, calibration: &Calibration) -> anyhow::Result<
     };
     for d in file.datagrams(Some(VELODYNE_DATA_PORT))? {
         if let Ok(scan) = assembler.push_bytes(d.payload) {
-            let s = clock.unwrap_us(Packet::new_unchecked(d.payload).timestamp_us()) as f64;
-            pairs.push((s + last_firing_us, d.t_ns as f64 * 1e-9));
+            clock.observe(Packet::new_unchecked(d.payload).timestamp_us(), d.t_ns);
             if let Some(scan) = scan {
                 keep(scan);
             }
@@ -69,25 +64,14 @@ fn export(pcap: &Path, out: &Path, calibration: &Calibration) -> anyhow::Result<
     while let Some(scan) = assembler.finish() {
         keep(scan);
     }
-    let (s0, h0) = pairs[0];
-    let n = pairs.len() as f64;
-    let (mx, my) = pairs.iter().fold((0.0, 0.0), |(a, b), (s, h)| {
-        (a + (s - s0) * 1e-6 / n, b + (h - h0) / n)
-    });
-    let (mut sxy, mut sxx) = (0.0, 0.0);
-    for (s, h) in &pairs {
-        let (x, y) = ((s - s0) * 1e-6 - mx, (h - h0) - my);
-        sxy += x * y;
-        sxx += x * x;
-    }
-    let rate = if sxx > 0.0 { sxy / sxx } else { 1.0 };
-    let host_s = |sensor_us: f64| h0 + my + rate * ((sensor_us - s0) * 1e-6 - mx);
+    clock.finish();
+    let fit = clock.fit();
 
     let mut w = BufWriter::new(File::create(out)?);
     w.write_all(MAGIC)?;
     w.write_all(&(scans.len() as u32).to_le_bytes())?;
     for (end_us, points) in &scans {
-        w.write_all(&host_s(*end_us).to_le_bytes())?;
+        w.write_all(&fit.host_s(*end_us).to_le_bytes())?;
         w.write_all(&(points.len() as u32).to_le_bytes())?;
         for p in points {
             for c in [p.position.x, p.position.y, p.position.z] {

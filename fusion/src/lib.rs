@@ -1,6 +1,7 @@
 //! truthcart fusion: scans and frames in, a geo-tagged image database out.
 pub mod calibrate;
 pub mod camera;
+pub mod clock;
 pub mod database;
 pub mod export;
 pub mod fuse;

@@ -16,8 +16,7 @@
 
 use hal::clock_model::{ClockModelConfig, ClockTracker};
 
-/// Sensor time the fit spans, seconds: longer than any run.
-const WINDOW_S: f64 = 2.0 * 3600.0;
+use crate::clock::WINDOW_S;
 
 /// The model: host arrival of an unwrapped cycle time.
 #[derive(Debug, Clone)]

@@ -6,36 +6,16 @@
 //! times real time compresses host time but not sensor time. Host stamps (kernel receive
 //! times) are fitted onto it online, which is how camera frames, stamped by the host on
 //! arrival, find their place on the LIDAR timeline (`LidarFront::sensor_us`). The fit is
-//! [`hal::clock_model`]'s (the acquisition daemon's model too): the least-delayed datagram
-//! of every half second, a robust line through those moved down to their lower envelope,
-//! over a two-hour window.
+//! [`crate::clock::LidarClock`] (the capture odometry's too), [`hal::clock_model`]'s model
+//! (the acquisition daemon's too): the least-delayed datagram of every half second, a robust
+//! line through those moved down to their lower envelope, over a two-hour window.
 
 use hal::velodyne::packet::{MalformedCounts, Packet};
-use hal::velodyne::{
-    Calibration, CalibrationError, Model, ScanAssembler, ScanConfig, SensorClockUnwrapper,
-    BLOCKS_PER_PACKET, RETURNS_PER_BLOCK,
-};
+use hal::velodyne::{Calibration, CalibrationError, Model, ScanAssembler, ScanConfig};
 
-use hal::clock_model::{ClockModel, ClockModelConfig, ClockTracker};
-
-use crate::odometry::capture::{ClockFit, MIN_SCAN_POINTS};
+use crate::clock::{ClockFit, LidarClock};
+use crate::odometry::capture::MIN_SCAN_POINTS;
 use crate::odometry::{points_from_scan, scan_end_us, Odometry, OdometryConfig, ScanOdometry};
-
-/// Sensor time the clock fit spans, seconds: longer than any run.
-const WINDOW_S: f64 = 2.0 * 3600.0;
-
-/// The clock model as the line fusion works with (sensor microseconds to host seconds).
-fn clock_fit(model: &ClockModel) -> ClockFit {
-    if model.pairs == 0 {
-        return ClockFit::default();
-    }
-    ClockFit {
-        host_origin_s: model.host_origin_ns as f64 * 1e-9 + model.offset_s,
-        sensor_origin_us: model.sensor_origin_s * 1e6,
-        rate: model.rate,
-        residual_rms_s: model.residual_rms_s,
-    }
-}
 
 /// A scan's odometry on the LIDAR timeline.
 #[derive(Debug, Clone, Copy)]
@@ -54,10 +34,7 @@ pub struct ScanStep {
 pub struct LidarFront {
     assembler: ScanAssembler,
     odometry: Odometry,
-    unwrapper: SensorClockUnwrapper,
-    tracker: ClockTracker,
-    fit: ClockFit,
-    last_firing_us: f64,
+    clock: LidarClock,
     /// Data packets handed in.
     pub packets: u64,
     /// Packets the decoder refused, by kind (counted and skipped).
@@ -78,10 +55,7 @@ impl LidarFront {
         Ok(LidarFront {
             assembler: ScanAssembler::new(model, calibration, ScanConfig::default())?,
             odometry: Odometry::new(config),
-            unwrapper: SensorClockUnwrapper::new(),
-            tracker: ClockTracker::new(ClockModelConfig::velodyne().with_window_s(WINDOW_S)),
-            fit: ClockFit::default(),
-            last_firing_us: model.firing_offset_us(BLOCKS_PER_PACKET - 1, RETURNS_PER_BLOCK - 1),
+            clock: LidarClock::new(model),
             packets: 0,
             malformed: MalformedCounts::default(),
             skipped_scans: 0,
@@ -96,16 +70,8 @@ impl LidarFront {
         match self.assembler.push_bytes(payload) {
             Ok(scan) => {
                 // push_bytes validated the packet, so the unchecked view is in bounds.
-                let t_us = self
-                    .unwrapper
-                    .unwrap_us(Packet::new_unchecked(payload).timestamp_us())
-                    as f64;
-                // The host stamps a datagram when its last firing has been sent.
-                let sensor_s = (t_us + self.last_firing_us) * 1e-6;
-                if self.tracker.observe_unwrapped(sensor_s, t_host_ns).refitted {
-                    self.fit = clock_fit(&self.tracker.model());
-                }
-                self.last_packet_us = Some(t_us);
+                let stamp_us = Packet::new_unchecked(payload).timestamp_us();
+                self.last_packet_us = Some(self.clock.observe(stamp_us, t_host_ns));
                 scan.and_then(|s| self.register(s))
             }
             Err(e) => {
@@ -121,23 +87,19 @@ impl LidarFront {
         while let Some(scan) = self.assembler.finish() {
             out.extend(self.register(scan));
         }
-        self.tracker.flush();
-        self.fit = clock_fit(&self.tracker.model());
+        self.clock.finish();
         out
     }
 
     /// The host-to-sensor clock fit so far.
     pub fn clock(&self) -> ClockFit {
-        self.fit
+        self.clock.fit()
     }
 
     /// Host time `t_host_ns` on the LIDAR timeline, unwrapped sensor microseconds (`None`
     /// before the first packet).
     pub fn sensor_us(&self, t_host_ns: u64) -> Option<f64> {
-        if self.tracker.model().pairs == 0 {
-            return None;
-        }
-        Some(self.fit.sensor_us(t_host_ns as f64 * 1e-9))
+        self.clock.sensor_us(t_host_ns)
     }
 
     fn register(&mut self, scan: hal::velodyne::Scan) -> Option<ScanStep> {

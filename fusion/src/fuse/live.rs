@@ -15,13 +15,9 @@ use contract::{CameraSubscriber, IpcError, LidarSubscriber, SubscriberCounts, Wa
 use hal::source::CameraFrameMeta;
 
 use super::run::{FinishReport, FuseError, FusionRun};
-use super::store::RunDatabase;
+use super::store::{RunDatabase, FLUSH_INTERVAL};
 use super::survey::SurveyedMarker;
 
-/// How often the database receives what the run added, and the daemon is asked how the run
-/// goes: a crash of the fusion process loses at most this much of the database (the raw
-/// recording has everything, and `truthcart fuse --run` can redo it).
-const FLUSH_INTERVAL: Duration = Duration::from_secs(1);
 /// How long the services may take to appear after the daemon starts.
 const OPEN_TIMEOUT: Duration = Duration::from_secs(60);
 
@@ -125,6 +121,7 @@ struct RecordingWatch {
 
 impl RecordingWatch {
     fn poll(&self, socket: &Path) {
+        // The daemon is asked how the run goes as often as the database is flushed.
         while !self.done.load(Ordering::Acquire) {
             match recording_dir(socket) {
                 Ok(state) => {

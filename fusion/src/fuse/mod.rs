@@ -38,3 +38,4 @@ pub mod survey;
 
 pub use records::{FrameRecord, GapKind, GapRecord, KeyframeRecord, PoseRecord, Tag};
 pub use run::{FuseError, FuseSetup, FusionRun};
+pub use store::FLUSH_INTERVAL;

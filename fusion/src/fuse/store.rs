@@ -29,6 +29,11 @@ use super::records::{FrameRecord, GapKind, Tag};
 use super::run::FusionRun;
 use super::survey::SurveyedMarker;
 
+/// How often the database receives what the run added, live and offline (`truthcart fuse`):
+/// a crash of the fusion process loses at most this much of the database (the raw recording
+/// has everything, and `truthcart fuse --run` can redo it).
+pub const FLUSH_INTERVAL: Duration = Duration::from_secs(1);
+
 /// The database of one run, written as the run goes.
 pub struct RunDatabase {
     db: Database,

@@ -2,24 +2,24 @@
 //!
 //! Scans carry the sensor's own clock (unwrapped microseconds past the hour); the capture's
 //! record times are the host's receive times. The capture odometry maps one onto the other
-//! with a least-squares line over every packet (offset and rate), so the poses land on the
-//! same host timeline as everything else in the run directory. The host stamp is the
-//! receive time of a packet's last firing, so the mapping includes the network latency (a
-//! constant ~0.15 ms: 0.15 mm at walking speed).
+//! with the fusion process's LIDAR clock ([`LidarClock`]: [`hal::clock_model`]'s robust line
+//! through the least-delayed datagrams, over the same window), fitted to every packet and
+//! applied after the pass, so the poses land on the same host timeline as everything else in
+//! the run directory. The host stamp is the receive time of a packet's last firing, so the
+//! mapping includes the network latency of the least-delayed datagrams (a constant ~0.15 ms:
+//! 0.15 mm at walking speed).
 
 use std::path::{Path, PathBuf};
 use std::time::{Duration, Instant};
 
 use hal::pcap::{PcapFile, PcapReadError, VELODYNE_DATA_PORT};
 use hal::velodyne::packet::{MalformedCounts, Packet};
-use hal::velodyne::{
-    Calibration, CalibrationError, Model, ScanAssembler, ScanConfig, SensorClockUnwrapper,
-    BLOCKS_PER_PACKET, RETURNS_PER_BLOCK,
-};
+use hal::velodyne::{Calibration, CalibrationError, Model, ScanAssembler, ScanConfig};
 use thiserror::Error;
 
 use super::trajectory::StampedPose;
 use super::{points_from_scan, scan_end_us, Odometry, OdometryConfig, ScanOdometry};
+use crate::clock::{ClockFit, LidarClock};
 
 /// Why the odometry of a capture could not be run.
 #[derive(Debug, Error)]
@@ -35,96 +35,6 @@ pub enum CaptureError {
     Empty(PathBuf),
 }
 
-/// A least-squares line from sensor time to host time.
-#[derive(Debug, Clone, Copy, PartialEq, Default)]
-pub struct ClockFit {
-    /// Host seconds at sensor time `sensor_origin_us`.
-    pub host_origin_s: f64,
-    /// Sensor time of the first packet, unwrapped microseconds.
-    pub sensor_origin_us: f64,
-    /// Host seconds per sensor second (1 + drift).
-    pub rate: f64,
-    /// RMS of the host stamps about the line, seconds (receive jitter).
-    pub residual_rms_s: f64,
-}
-
-impl ClockFit {
-    /// Host seconds of an unwrapped sensor time.
-    pub fn host_s(&self, sensor_us: f64) -> f64 {
-        self.host_origin_s + self.rate * (sensor_us - self.sensor_origin_us) * 1e-6
-    }
-
-    /// The unwrapped sensor time of host seconds `host_s` (the inverse of [`ClockFit::host_s`]).
-    pub fn sensor_us(&self, host_s: f64) -> f64 {
-        let rate = if self.rate > 0.0 { self.rate } else { 1.0 };
-        self.sensor_origin_us + (host_s - self.host_origin_s) / rate * 1e6
-    }
-}
-
-/// Accumulates (sensor, host) pairs, centred on the first for precision. Running sums, so
-/// the fit is O(1) at any time: the fusion process refits online as packets arrive.
-#[derive(Debug, Clone, Copy, Default)]
-pub struct ClockFitter {
-    origin: Option<(f64, u64)>,
-    n: f64,
-    sx: f64,
-    sy: f64,
-    sxx: f64,
-    sxy: f64,
-    syy: f64,
-}
-
-impl ClockFitter {
-    /// Adds one pair: an unwrapped sensor time and the host's stamp of it.
-    pub fn add(&mut self, sensor_us: f64, host_ns: u64) {
-        let (s0, h0) = *self.origin.get_or_insert((sensor_us, host_ns));
-        let x = (sensor_us - s0) * 1e-6;
-        let y = (host_ns as i128 - h0 as i128) as f64 * 1e-9;
-        self.n += 1.0;
-        self.sx += x;
-        self.sy += y;
-        self.sxx += x * x;
-        self.sxy += x * y;
-        self.syy += y * y;
-    }
-
-    /// Pairs added.
-    pub fn len(&self) -> usize {
-        self.n as usize
-    }
-
-    /// Whether no pair was added.
-    pub fn is_empty(&self) -> bool {
-        self.n == 0.0
-    }
-
-    /// The least-squares line through the pairs so far.
-    pub fn fit(&self) -> ClockFit {
-        let Some((s0, h0)) = self.origin else {
-            return ClockFit::default();
-        };
-        let n = self.n;
-        let vx = self.sxx - self.sx * self.sx / n;
-        let rate = if vx > 0.0 {
-            (self.sxy - self.sx * self.sy / n) / vx
-        } else {
-            1.0
-        };
-        let intercept = (self.sy - rate * self.sx) / n;
-        let sse = (self.syy - 2.0 * intercept * self.sy - 2.0 * rate * self.sxy
-            + intercept * intercept * n
-            + 2.0 * intercept * rate * self.sx
-            + rate * rate * self.sxx)
-            .max(0.0);
-        ClockFit {
-            host_origin_s: h0 as f64 * 1e-9 + intercept,
-            sensor_origin_us: s0,
-            rate,
-            residual_rms_s: (sse / n).sqrt(),
-        }
-    }
-}
-
 /// The odometry of a whole capture.
 #[derive(Debug, Clone)]
 pub struct CaptureOdometry {
@@ -136,7 +46,7 @@ pub struct CaptureOdometry {
     pub malformed: MalformedCounts,
     /// Scans too small to register (fewer than [`MIN_SCAN_POINTS`]), skipped.
     pub skipped_scans: usize,
-    /// The sensor-to-host clock mapping.
+    /// The sensor-to-host clock mapping (the LIDAR clock's line after the last packet).
     pub clock: ClockFit,
     /// Time spent reading and decoding packets into scans.
     pub decode_time: Duration,
@@ -178,9 +88,7 @@ pub fn odometry_from_pcap(
     let model = Model::Hdl64eS2;
     let mut assembler = ScanAssembler::new(model, calibration, ScanConfig::default())?;
     let mut odometry = Odometry::new(config);
-    let mut clock = SensorClockUnwrapper::new();
-    let mut fitter = ClockFitter::default();
-    let last_firing_us = model.firing_offset_us(BLOCKS_PER_PACKET - 1, RETURNS_PER_BLOCK - 1);
+    let mut clock = LidarClock::new(model);
     let mut out = CaptureOdometry {
         scans: Vec::new(),
         packets: 0,
@@ -214,9 +122,11 @@ pub fn odometry_from_pcap(
         out.packets += 1;
         match assembler.push_bytes(datagram.payload) {
             Ok(scan) => {
-                let sensor_us =
-                    clock.unwrap_us(Packet::new_unchecked(datagram.payload).timestamp_us()) as f64;
-                fitter.add(sensor_us + last_firing_us, datagram.t_ns);
+                // push_bytes validated the packet, so the unchecked view is in bounds.
+                clock.observe(
+                    Packet::new_unchecked(datagram.payload).timestamp_us(),
+                    datagram.t_ns,
+                );
                 if let Some(scan) = scan {
                     run(scan, &mut out, &mut odometry, &mut assembler);
                 }
@@ -231,28 +141,10 @@ pub fn odometry_from_pcap(
         return Err(CaptureError::Empty(path.to_owned()));
     }
     out.decode_time = t_start.elapsed().saturating_sub(out.odometry_time);
-    out.clock = fitter.fit();
+    clock.finish();
+    out.clock = clock.fit();
     for (s, end_us) in out.scans.iter_mut().zip(ends_us) {
         s.t_s = out.clock.host_s(end_us);
     }
     Ok(out)
-}
-
-#[cfg(test)]
-mod tests {
-    use super::*;
-
-    #[test]
-    fn the_clock_fit_recovers_offset_and_drift() {
-        let mut f = ClockFitter::default();
-        for i in 0..1000 {
-            let sensor_us = 3_500_000_000.0 + i as f64 * 288.0;
-            let host_ns =
-                1_767_225_600_000_000_000u64 + (i as f64 * 288.0e3 * (1.0 + 20e-6)) as u64;
-            f.add(sensor_us, host_ns);
-        }
-        let fit = f.fit();
-        assert!((fit.rate - (1.0 + 20e-6)).abs() < 1e-9, "{fit:?}");
-        assert!((fit.host_s(3_500_000_000.0) - 1_767_225_600.0).abs() < 1e-6);
-    }
 }

@@ -15,10 +15,7 @@ use fusion::fuse::live::run_live;
 use fusion::fuse::offline::feed_run_dir;
 use fusion::fuse::setup::setup_from_config;
 use fusion::fuse::store::RunDatabase;
-use fusion::fuse::FusionRun;
-
-/// How often the database receives what the run added: a crash loses at most this much.
-const FLUSH_INTERVAL: std::time::Duration = std::time::Duration::from_secs(1);
+use fusion::fuse::{FusionRun, FLUSH_INTERVAL};
 
 /// "passes: markers" histogram, e.g. `3 passes: 24 markers` (one keyframe per pass).
 fn keyframes_per_marker(fusion: &FusionRun) -> String {
