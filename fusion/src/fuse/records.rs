@@ -2,9 +2,9 @@
 //! smoother poses, keyframes and gaps in the data.
 //!
 //! These are the run's output, kept apart from the run that makes them because more than the
-//! run reads them: the database writer (`store`) persists them as they come, the binary
-//! reports on them, and tests compare them. [`NewRecords`] is the slice of each handed out
-//! since the last look.
+//! run reads them: the database writer (`store`) persists them every
+//! [`FLUSH_INTERVAL`](super::FLUSH_INTERVAL), the binary reports on them, and tests compare
+//! them. [`NewRecords`] is the slice of each handed out since the last look.
 
 use nalgebra::Matrix3;
 
