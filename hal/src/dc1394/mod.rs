@@ -1,6 +1,6 @@
 //! The live Ladybug3 driver over IEEE-1394, through libdc1394 2.2.
 //!
-//! - [`ffi`]: hand-written `extern "C"` bindings and the `#[repr(C)]` frame struct, checked
+//! - `ffi` (crate-private: nothing outside the driver touches libdc1394): hand-written `extern "C"` bindings and the `#[repr(C)]` frame struct, checked
 //!   at compile time against the 2.2.6 layout (only with the `dc1394` cargo feature).
 //! - [`camera`]: the safe RAII wrapper: [`Context`], [`Camera`], [`Capture`](camera::Capture),
 //!   [`DmaFrame`](camera::DmaFrame).
@@ -23,7 +23,7 @@ pub mod settings;
 #[cfg(feature = "dc1394")]
 pub mod camera;
 #[cfg(feature = "dc1394")]
-pub mod ffi;
+pub(crate) mod ffi;
 #[cfg(not(feature = "dc1394"))]
 mod stub;
 
