@@ -89,6 +89,27 @@ fn info_reports_differences_between_file_and_stream() {
     assert_eq!(same["calibration_differences"], 0, "{same}");
 }
 
+/// A capture too short to hold the unit's calibration cycle follows the same rule as every
+/// other capture: no file and no whole streamed block mean the bundled default.
+#[test]
+fn info_falls_back_to_the_bundled_calibration_by_the_one_rule() {
+    let dir = tempfile::tempdir().expect("tempdir");
+    let pcap = synth(dir.path(), "1");
+    let info = info_json(&pcap, &[]);
+    assert_eq!(info["streamed_calibration"], false, "{info}");
+    assert_eq!(info["calibration_choice"], "bundled", "{info}");
+    assert_eq!(info["calibration_lasers"], 64, "{info}");
+    assert!(info["points"].as_u64().is_some_and(|n| n > 0), "{info}");
+    let file = bundled_data("velodyne/64e_s2.1-sztaki.yaml");
+    let given = info_json(&pcap, &["--calibration", file.to_str().expect("utf-8")]);
+    assert_eq!(given["calibration_choice"], "file", "{given}");
+    // The bundled default is that very file: the same points.
+    assert_eq!(given["points"], info["points"], "{given}");
+    let long_dir = tempfile::tempdir().expect("tempdir");
+    let long = synth(long_dir.path(), "14");
+    assert_eq!(info_json(&long, &[])["calibration_choice"], "streamed");
+}
+
 #[test]
 fn dump_csv_has_the_documented_columns_and_every_point() {
     let dir = tempfile::tempdir().expect("tempdir");
@@ -261,4 +282,31 @@ fn config_check_names_key_and_line() {
     let stderr = String::from_utf8_lossy(&out.stderr);
     assert!(stderr.contains("bad.toml:3"), "{stderr}");
     assert!(stderr.contains("expected_rmp"), "{stderr}");
+}
+
+/// Every command reads its configuration the way `config check` does: a bad file is every
+/// problem on its own line, each naming the file and the line.
+#[test]
+fn a_command_given_a_bad_config_names_each_problem_on_its_own_line() {
+    let dir = tempfile::tempdir().expect("tempdir");
+    let bad = dir.path().join("bad.toml");
+    std::fs::write(
+        &bad,
+        "[lidar]\nport = 2368\nexpected_rmp = 600\nexpected_rpm = 5\n",
+    )
+    .expect("write");
+    let out = run(truthcart().args(["fuse", "--config"]).arg(&bad));
+    assert_eq!(out.status.code(), Some(1));
+    let stderr = String::from_utf8_lossy(&out.stderr);
+    let file = bad.display().to_string();
+    let lines: Vec<&str> = stderr.lines().filter(|l| l.contains(&file)).collect();
+    assert_eq!(lines.len(), 2, "{stderr}");
+    assert!(
+        lines[0].starts_with(&format!("error: {file}:3")) && lines[0].contains("expected_rmp"),
+        "{stderr}"
+    );
+    assert!(
+        lines[1].starts_with(&format!("{file}:4")) && lines[1].contains("expected_rpm"),
+        "{stderr}"
+    );
 }

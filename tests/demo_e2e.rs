@@ -133,7 +133,7 @@ fn one_simulated_loop_through_acquisition_and_fusion_is_geo_tagged_and_exported(
 
     // The database, read back.
     let run_dir = only_run(&out.join("runs"));
-    let db = Database::open(&run_dir.join(fusion::database::FILE_NAME)).expect("database");
+    let db = Database::open(&hal::record::RunDir::new(&run_dir).database()).expect("database");
     assert_eq!(db.journal_mode().expect("journal mode"), "wal");
     let tagged = db.tagged_frames(Source::Final).expect("final tags");
     assert_eq!(

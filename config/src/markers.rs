@@ -1,14 +1,21 @@
 //! `[markers]`: the ArUco markers on the walls and how a detection becomes a bearing and a range.
 
+use std::fmt;
 use std::path::PathBuf;
+use std::str::FromStr;
 
 use serde::{Deserialize, Serialize};
 
 use crate::camera::SensorId;
 use crate::checks::Checks;
 
-/// An OpenCV predefined ArUco dictionary: `NxN_count` = N x N bits, `count` distinct IDs.
-#[derive(Debug, Clone, Copy, PartialEq, Eq, Default, Serialize, Deserialize)]
+/// An ArUco dictionary: OpenCV's predefined `NxN_count` (markers of N x N code cells inside a
+/// one-cell black border, `count` distinct IDs) or the original ArUco library's. This is the
+/// one dictionary type of truthcart: the name is the same in the configuration
+/// (`markers.dictionary`, its serde name), on the command line (`--dictionary`, [`FromStr`])
+/// and in messages ([`fmt::Display`]). The cart's markers are 6x6_250; the thesis also tested
+/// a 4x4 dictionary for its 55 mm markers. Fusion's detector maps it to OpenCV's enum.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Hash, Default, Serialize, Deserialize)]
 #[allow(missing_docs)] // the variants are exactly their names
 pub enum ArucoDictionary {
     #[serde(rename = "4x4_50")]
@@ -31,6 +38,7 @@ pub enum ArucoDictionary {
     D6x6_50,
     #[serde(rename = "6x6_100")]
     D6x6_100,
+    /// The cart's markers.
     #[default]
     #[serde(rename = "6x6_250")]
     D6x6_250,
@@ -50,7 +58,8 @@ pub enum ArucoDictionary {
 }
 
 impl ArucoDictionary {
-    const ALL: [ArucoDictionary; 17] = [
+    /// Every dictionary, in OpenCV's order (its `PredefinedDictionaryType` 0 to 16).
+    pub const ALL: [ArucoDictionary; 17] = [
         ArucoDictionary::D4x4_50,
         ArucoDictionary::D4x4_100,
         ArucoDictionary::D4x4_250,
@@ -70,29 +79,88 @@ impl ArucoDictionary {
         ArucoDictionary::ArucoOriginal,
     ];
 
-    /// OpenCV's `PredefinedDictionaryType` value (`DICT_6X6_250` = 10, ...), for
-    /// `getPredefinedDictionary`.
-    pub fn opencv_id(self) -> i32 {
-        ArucoDictionary::ALL
-            .iter()
-            .position(|&d| d == self)
-            .map_or(0, |i| i as i32)
+    /// The name in the configuration and on the command line (`"6x6_250"`), the serde name.
+    pub const fn as_str(self) -> &'static str {
+        match self {
+            ArucoDictionary::D4x4_50 => "4x4_50",
+            ArucoDictionary::D4x4_100 => "4x4_100",
+            ArucoDictionary::D4x4_250 => "4x4_250",
+            ArucoDictionary::D4x4_1000 => "4x4_1000",
+            ArucoDictionary::D5x5_50 => "5x5_50",
+            ArucoDictionary::D5x5_100 => "5x5_100",
+            ArucoDictionary::D5x5_250 => "5x5_250",
+            ArucoDictionary::D5x5_1000 => "5x5_1000",
+            ArucoDictionary::D6x6_50 => "6x6_50",
+            ArucoDictionary::D6x6_100 => "6x6_100",
+            ArucoDictionary::D6x6_250 => "6x6_250",
+            ArucoDictionary::D6x6_1000 => "6x6_1000",
+            ArucoDictionary::D7x7_50 => "7x7_50",
+            ArucoDictionary::D7x7_100 => "7x7_100",
+            ArucoDictionary::D7x7_250 => "7x7_250",
+            ArucoDictionary::D7x7_1000 => "7x7_1000",
+            ArucoDictionary::ArucoOriginal => "aruco_original",
+        }
     }
 
     /// Number of distinct marker IDs (valid IDs are `0..id_count()`).
-    pub fn id_count(self) -> u32 {
+    pub const fn id_count(self) -> u32 {
         match self {
             ArucoDictionary::ArucoOriginal => 1024,
-            d => [50, 100, 250, 1000][(d.opencv_id() % 4) as usize],
+            // The NxN dictionaries come in fours: 50, 100, 250 and 1000 markers.
+            d => match (d as u32) % 4 {
+                0 => 50,
+                1 => 100,
+                2 => 250,
+                _ => 1000,
+            },
         }
     }
 
-    /// Bits per marker side (4..=7; 5 for the original dictionary).
-    pub fn bits(self) -> u32 {
+    /// Code cells per marker side, border excluded (4 to 7; 5 for the original dictionary).
+    pub const fn bits(self) -> u32 {
         match self {
             ArucoDictionary::ArucoOriginal => 5,
-            d => 4 + (d.opencv_id() / 4) as u32,
+            d => 4 + (d as u32) / 4,
         }
+    }
+}
+
+impl fmt::Display for ArucoDictionary {
+    fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
+        f.write_str(self.as_str())
+    }
+}
+
+/// A dictionary name that is none of [`ArucoDictionary::ALL`].
+#[derive(Debug, Clone, PartialEq, Eq, thiserror::Error)]
+#[error(
+    "unknown ArUco dictionary {name:?} (valid: {})",
+    valid_dictionary_names()
+)]
+pub struct UnknownDictionary {
+    /// The name as given.
+    pub name: String,
+}
+
+fn valid_dictionary_names() -> String {
+    ArucoDictionary::ALL.map(ArucoDictionary::as_str).join(", ")
+}
+
+impl FromStr for ArucoDictionary {
+    type Err = UnknownDictionary;
+
+    /// `"6x6_250"`; case does not matter, and OpenCV's own spelling (`DICT_6X6_250`) is
+    /// accepted too, since that is what people copy from OpenCV's documentation.
+    fn from_str(s: &str) -> Result<ArucoDictionary, UnknownDictionary> {
+        let trimmed = s.trim();
+        let lower = trimmed.to_ascii_lowercase();
+        let bare = lower.strip_prefix("dict_").unwrap_or(&lower);
+        ArucoDictionary::ALL
+            .into_iter()
+            .find(|d| d.as_str() == bare)
+            .ok_or_else(|| UnknownDictionary {
+                name: trimmed.to_string(),
+            })
     }
 }
 

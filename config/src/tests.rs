@@ -736,21 +736,62 @@ sigma_m = 0.0229
 }
 
 #[test]
-fn aruco_dictionaries_map_to_opencv() {
+fn aruco_dictionaries_have_one_name_in_toml_display_and_fromstr() {
     let d = |s: &str| {
         parse(&format!("markers.dictionary = \"{s}\"\n"))
             .unwrap()
             .markers
             .dictionary
     };
-    assert_eq!(d("4x4_50").opencv_id(), 0);
-    assert_eq!(d("5x5_250").opencv_id(), 6);
-    assert_eq!(d("6x6_250").opencv_id(), 10);
-    assert_eq!(d("7x7_1000").opencv_id(), 15);
-    assert_eq!(d("aruco_original").opencv_id(), 16);
+    for dict in ArucoDictionary::ALL {
+        // The TOML name (serde) is the Display name is what FromStr reads back.
+        assert_eq!(d(dict.as_str()), dict);
+        assert_eq!(dict.to_string(), dict.as_str());
+        assert_eq!(dict.as_str().parse::<ArucoDictionary>(), Ok(dict));
+        // OpenCV's spelling of the same name (DICT_6X6_250) reads too.
+        let opencv = format!("DICT_{}", dict.as_str().to_ascii_uppercase());
+        assert_eq!(opencv.parse::<ArucoDictionary>(), Ok(dict));
+        if dict != ArucoDictionary::ArucoOriginal {
+            let (bits, count) = dict.as_str().split_once('_').unwrap();
+            assert_eq!(bits, format!("{0}x{0}", dict.bits()));
+            assert_eq!(count, dict.id_count().to_string());
+        }
+    }
+    // OpenCV's order: the position in ALL is OpenCV's PredefinedDictionaryType.
+    let index = |dict| ArucoDictionary::ALL.iter().position(|&a| a == dict);
+    assert_eq!(index(ArucoDictionary::D6x6_250), Some(10));
+    assert_eq!(index(ArucoDictionary::ArucoOriginal), Some(16));
     assert_eq!((d("6x6_250").id_count(), d("6x6_250").bits()), (250, 6));
     assert_eq!((d("4x4_100").id_count(), d("4x4_100").bits()), (100, 4));
+    assert_eq!(
+        (d("aruco_original").id_count(), d("aruco_original").bits()),
+        (1024, 5)
+    );
     assert_eq!(ArucoDictionary::default(), ArucoDictionary::D6x6_250);
+    assert_eq!(
+        " 4X4_50 ".parse::<ArucoDictionary>(),
+        Ok(ArucoDictionary::D4x4_50)
+    );
+}
+
+#[test]
+fn an_unknown_aruco_dictionary_lists_the_valid_ones() {
+    let err = "6x6_251".parse::<ArucoDictionary>().unwrap_err();
+    let text = err.to_string();
+    assert!(
+        text.starts_with("unknown ArUco dictionary \"6x6_251\""),
+        "{text}"
+    );
+    for d in ArucoDictionary::ALL {
+        assert!(text.contains(d.as_str()), "{text}");
+    }
+    assert!("".parse::<ArucoDictionary>().is_err());
+    assert!("dict_".parse::<ArucoDictionary>().is_err());
+    // The configuration refuses the same name, naming the key.
+    let e = parse("markers.dictionary = \"6x6_251\"\n")
+        .unwrap_err()
+        .to_string();
+    assert!(e.contains("markers.dictionary"), "{e}");
 }
 
 #[test]

@@ -9,9 +9,9 @@ use fusion::camera::Intrinsics;
 use fusion::database::{
     Database, DatabaseError, FinalEstimate, FramePoseRow, FrameRow, GapKind, GapRow, IntrinsicsRow,
     KeyframeRow, LandmarkEstimateRow, LandmarkRow, PlatformPoseRow, RunInfo, SensorRow, Source,
-    FILE_NAME,
 };
 use fusion::smoother::se2::Pose2;
+use hal::record::run_dir::DATABASE_FILE;
 use nalgebra::{Matrix2, Matrix3};
 
 fn run_info() -> RunInfo {
@@ -216,7 +216,7 @@ fn assert_pose_rows_eq(got: &[FramePoseRow], want: &[FramePoseRow]) {
 #[test]
 fn every_table_round_trips_through_a_reopened_file() {
     let dir = tempfile::tempdir().unwrap();
-    let path = dir.path().join(FILE_NAME);
+    let path = dir.path().join(DATABASE_FILE);
     let s = sample();
     drop(write(&path, &s));
 
@@ -265,11 +265,11 @@ fn every_table_round_trips_through_a_reopened_file() {
 #[test]
 fn the_file_is_in_wal_mode_and_readable_while_written() {
     let dir = tempfile::tempdir().unwrap();
-    let path = dir.path().join(FILE_NAME);
+    let path = dir.path().join(DATABASE_FILE);
     let s = sample();
     let mut writer = write(&path, &s);
     assert!(
-        dir.path().join(format!("{FILE_NAME}-wal")).exists(),
+        dir.path().join(format!("{DATABASE_FILE}-wal")).exists(),
         "a WAL file beside the database"
     );
     let reader = Database::open(&path).unwrap();
@@ -292,7 +292,7 @@ fn the_file_is_in_wal_mode_and_readable_while_written() {
 #[test]
 fn online_revisions_replace_and_a_run_is_never_overwritten() {
     let dir = tempfile::tempdir().unwrap();
-    let path = dir.path().join(FILE_NAME);
+    let path = dir.path().join(DATABASE_FILE);
     let s = sample();
     let mut db = write(&path, &s);
     let revised = PlatformPoseRow {
@@ -320,7 +320,7 @@ fn online_revisions_replace_and_a_run_is_never_overwritten() {
 fn a_tag_for_a_frame_never_written_is_refused_naming_the_table() {
     let dir = tempfile::tempdir().unwrap();
     let s = sample();
-    let mut db = write(&dir.path().join(FILE_NAME), &s);
+    let mut db = write(&dir.path().join(DATABASE_FILE), &s);
     let mut orphan = s.online[0];
     orphan.frame_id = 999;
     let err = db.insert_frame_poses(&[s.online[0], orphan]).unwrap_err();
@@ -340,7 +340,7 @@ fn a_tag_for_a_frame_never_written_is_refused_naming_the_table() {
 #[test]
 fn another_schema_version_is_refused() {
     let dir = tempfile::tempdir().unwrap();
-    let path = dir.path().join(FILE_NAME);
+    let path = dir.path().join(DATABASE_FILE);
     let mut db = write(&path, &sample());
     db.set_meta("schema_version", "99").unwrap();
     drop(db);
@@ -394,7 +394,7 @@ fn final_estimate(s: &Sample, offset: f64) -> FinalEstimate {
 #[test]
 fn the_final_retag_is_all_or_nothing() {
     let dir = tempfile::tempdir().unwrap();
-    let path = dir.path().join(FILE_NAME);
+    let path = dir.path().join(DATABASE_FILE);
     let s = sample();
     let mut db = write(&path, &s);
 

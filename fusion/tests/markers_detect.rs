@@ -2,7 +2,8 @@
 //! markers pasted at known places (turned by quarter turns), and one warped by a known
 //! homography, each corner checked to half a pixel.
 
-use fusion::markers::{DetectedMarker, Dictionary, MarkerDetector, MarkerError};
+use config::ArucoDictionary;
+use fusion::markers::{opencv_dictionary, DetectedMarker, MarkerDetector, MarkerError};
 use opencv::aruco::{self, PREDEFINED_DICTIONARY_NAME};
 use opencv::core::{self, Mat, Rect, Scalar, Size, BORDER_CONSTANT, CV_32FC1, CV_8UC1};
 use opencv::imgproc;
@@ -143,7 +144,7 @@ fn assert_matches(found: &[DetectedMarker], expected: &[Expected], what: &str) {
 #[test]
 fn markers_are_found_with_their_ids_and_corners() {
     let (scene, expected) = scene();
-    let mut detector = MarkerDetector::new(Dictionary::Dict6x6_250).unwrap();
+    let mut detector = MarkerDetector::new(ArucoDictionary::D6x6_250).unwrap();
     let found = detector.detect(&scene).unwrap();
     assert_matches(&found, &expected, "sharp scene");
 
@@ -174,7 +175,7 @@ fn markers_are_found_with_their_ids_and_corners() {
 #[test]
 fn the_warped_markers_centre_is_the_image_of_its_printed_centre() {
     let (scene, expected) = scene();
-    let found = MarkerDetector::new(Dictionary::default())
+    let found = MarkerDetector::new(ArucoDictionary::default())
         .unwrap()
         .detect(&scene)
         .unwrap();
@@ -202,7 +203,7 @@ fn the_warped_markers_centre_is_the_image_of_its_printed_centre() {
 
 #[test]
 fn a_blank_image_has_no_markers() {
-    let mut detector = MarkerDetector::new(Dictionary::Dict6x6_250).unwrap();
+    let mut detector = MarkerDetector::new(ArucoDictionary::D6x6_250).unwrap();
     assert!(detector.detect(&white(640, 480)).unwrap().is_empty());
     let black = Mat::new_rows_cols_with_default(480, 640, CV_8UC1, Scalar::all(0.0)).unwrap();
     assert!(detector.detect(&black).unwrap().is_empty());
@@ -214,23 +215,42 @@ fn a_marker_is_found_only_with_its_own_dictionary() {
     let m = draw(PREDEFINED_DICTIONARY_NAME::DICT_4X4_50, 7, 120);
     let mut roi = Mat::roi_mut(&mut scene, Rect::new(100, 80, 120, 120)).unwrap();
     m.copy_to(&mut roi).unwrap();
-    let found = MarkerDetector::new(Dictionary::Dict4x4_50)
+    let found = MarkerDetector::new(ArucoDictionary::D4x4_50)
         .unwrap()
         .detect(&scene)
         .unwrap();
     assert_eq!(found.iter().map(|m| m.id).collect::<Vec<_>>(), vec![7]);
     let c = found[0].corners;
     assert!((c[0][0] - 99.5).abs() <= TOLERANCE_PX && (c[2][1] - 199.5).abs() <= TOLERANCE_PX);
-    let six = MarkerDetector::new(Dictionary::Dict6x6_250)
+    let six = MarkerDetector::new(ArucoDictionary::D6x6_250)
         .unwrap()
         .detect(&scene)
         .unwrap();
     assert!(six.is_empty(), "{six:?}");
 }
 
+/// Every dictionary the configuration accepts finds its own markers, the original ArUco
+/// library's too: the mapping to OpenCV's dictionaries is whole.
+#[test]
+fn every_configurable_dictionary_finds_its_markers() {
+    for d in ArucoDictionary::ALL {
+        let mut scene = white(400, 300);
+        let id = d.id_count() as i32 - 1;
+        let m = draw(opencv_dictionary(d), id, 120);
+        let mut roi = Mat::roi_mut(&mut scene, Rect::new(100, 80, 120, 120)).unwrap();
+        m.copy_to(&mut roi).unwrap();
+        let found = MarkerDetector::new(d).unwrap().detect(&scene).unwrap();
+        assert_eq!(
+            found.iter().map(|m| m.id).collect::<Vec<_>>(),
+            vec![id as u32],
+            "{d}"
+        );
+    }
+}
+
 #[test]
 fn images_the_detector_cannot_read_are_errors() {
-    let mut detector = MarkerDetector::new(Dictionary::default()).unwrap();
+    let mut detector = MarkerDetector::new(ArucoDictionary::default()).unwrap();
     assert!(matches!(
         detector.detect(&Mat::default()),
         Err(MarkerError::EmptyImage)

@@ -3,8 +3,9 @@
 //! in view and unoccluded must be found, with its corners within 1 px of where the true
 //! sensor pose and intrinsics project the true corners.
 
+use config::ArucoDictionary;
 use fusion::camera::{DecodeParams, Decoder};
-use fusion::markers::{Dictionary, MarkerDetector};
+use fusion::markers::MarkerDetector;
 use hal::frames::PlanarPose;
 use hal::ladybug::Mode;
 use hal::ladybug::SensorModel;
@@ -96,7 +97,7 @@ fn every_visible_marker_is_detected_within_a_pixel_of_the_truth() {
         ..DecodeParams::default()
     })
     .expect("decoder");
-    let mut detector = MarkerDetector::new(Dictionary::default()).expect("detector");
+    let mut detector = MarkerDetector::new(ArucoDictionary::default()).expect("detector");
 
     // For each marker: the moment in the first loop its centre is nearest the middle of s1's
     // image, and frames 0.4 s before and after (oblique views).

@@ -66,4 +66,29 @@ mod tests {
             "lidar info: cannot open capture x.pcap: no such file"
         );
     }
+
+    #[test]
+    fn a_bad_config_reads_one_problem_a_line_after_the_context() {
+        let dir = tempfile::tempdir().unwrap();
+        let path = dir.path().join("bad.toml");
+        std::fs::write(
+            &path,
+            "[lidar]\nport = 2368\nexpected_rmp = 600\nexpected_rpm = 5\n",
+        )
+        .unwrap();
+        let err = crate::commands::load_config(&path)
+            .unwrap_err()
+            .context("the demo's cart config");
+        let text = error_chain(&err);
+        let lines: Vec<&str> = text.lines().collect();
+        let file = path.display().to_string();
+        assert_eq!(lines.len(), 2, "{text}");
+        assert!(
+            lines[0].starts_with(&format!("the demo's cart config: {file}:3")),
+            "{text}"
+        );
+        assert!(lines[0].contains("expected_rmp"), "{text}");
+        assert!(lines[1].starts_with(&format!("{file}:4")), "{text}");
+        assert!(lines[1].contains("expected_rpm"), "{text}");
+    }
 }

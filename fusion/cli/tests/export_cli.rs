@@ -11,9 +11,10 @@ use config::RangeMethod;
 use fusion::camera::Intrinsics;
 use fusion::database::{
     Database, FinalEstimate, FramePoseRow, FrameRow, IntrinsicsRow, LandmarkEstimateRow,
-    LandmarkRow, PlatformPoseRow, RunInfo, SensorRow, FILE_NAME,
+    LandmarkRow, PlatformPoseRow, RunInfo, SensorRow,
 };
 use fusion::smoother::se2::Pose2;
+use hal::record::RunDir;
 use nalgebra::Matrix3;
 
 const POSES: u64 = 200;
@@ -101,7 +102,7 @@ const MARKER_HEIGHT_M: f64 = 1.2;
 /// Writes `run_dir/fusion.sqlite` with the online estimate and, if `with_final`, the final.
 fn build_run(run_dir: &Path, with_final: bool) {
     let mut db = Database::create(
-        &run_dir.join(FILE_NAME),
+        &RunDir::new(run_dir).database(),
         &RunInfo {
             run_id: "circle".into(),
             started_utc: "2026-12-14T01:00:00Z".into(),
@@ -492,7 +493,7 @@ fn colmap_images_are_cut_out_of_the_frame_store_under_the_model_names() {
 
     // The database of that run: sensors s1 and s4, frames 0 and 1 (records 0 and 1).
     let mut db = Database::create(
-        &run_dir.join(FILE_NAME),
+        &RunDir::new(run_dir).database(),
         &RunInfo {
             run_id: "images".into(),
             started_utc: "2026-12-14T01:00:00Z".into(),

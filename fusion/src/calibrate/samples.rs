@@ -4,11 +4,12 @@
 
 use std::path::{Path, PathBuf};
 
+use config::ArucoDictionary;
 use opencv::imgcodecs;
 use opencv::prelude::*;
 
 use super::RangeSample;
-use crate::markers::{Dictionary, MarkerDetector, MarkerError};
+use crate::markers::{MarkerDetector, MarkerError};
 
 /// A sample file that cannot be read or parsed.
 #[derive(Debug, thiserror::Error)]
@@ -266,7 +267,7 @@ pub struct ImageSamples {
 /// with several is skipped, since which one was at the distance is unknown).
 pub fn samples_from_images(
     dir: &Path,
-    dictionary: Dictionary,
+    dictionary: ArucoDictionary,
     id: Option<u32>,
 ) -> Result<ImageSamples, SampleError> {
     let listed = read_image_list(dir)?;

@@ -29,7 +29,7 @@ pub use rows::{
     FinalEstimate, FramePoseRow, FrameRow, GapKind, GapRow, IntrinsicsRow, KeyframeRow,
     LandmarkEstimateRow, LandmarkRow, PlatformPoseRow, RunInfo, SensorRow, Source, TaggedFrame,
 };
-pub use schema::{FILE_NAME, SCHEMA_VERSION};
+pub use schema::SCHEMA_VERSION;
 
 /// An open `fusion.sqlite`: written by the fusion ([`Database::create`]), read by the exporters
 /// ([`Database::open`]).

@@ -71,9 +71,6 @@ pub const SCHEMA_VERSION: u32 = 1;
 /// The key of the schema version in `run_meta`.
 pub const SCHEMA_VERSION_KEY: &str = "schema_version";
 
-/// The database's file name inside a run directory.
-pub const FILE_NAME: &str = "fusion.sqlite";
-
 const PLANAR_COVARIANCE: &str = "cov_xx REAL, cov_xy REAL, cov_xt REAL, \
      cov_yy REAL, cov_yt REAL, cov_tt REAL";
 

@@ -4,6 +4,7 @@
 
 use std::path::Path;
 
+use hal::record::RunDir;
 use opencv::core::Mat;
 
 use super::colmap::image_name;
@@ -21,13 +22,14 @@ pub fn export(
     quality: u8,
     dir: &Path,
 ) -> Result<usize, ExportError> {
-    let store_dir = run_dir.join("camera");
+    let run = RunDir::new(run_dir);
+    let store_dir = run.camera_dir();
     let store = hal::record::FrameStore::open(&store_dir).map_err(|e| ExportError::Incomplete {
         path: store_dir.clone(),
         detail: format!("cannot open the frame store: {e}"),
     })?;
     let mut decoder = Decoder::new(params).map_err(|e| ExportError::Incomplete {
-        path: run_dir.join("fusion.sqlite"),
+        path: run.database(),
         detail: format!("the run's decode parameters: {e}"),
     })?;
     let mut bgr = Mat::default();

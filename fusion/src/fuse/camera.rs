@@ -2,13 +2,14 @@
 //! decoded, searched for ArUco markers, every detection measured (bearing, range), and the
 //! keyframe selector fed; closed runs come out as keyframes.
 
+use config::ArucoDictionary;
 use hal::ladybug::Mode;
 use opencv::core::Mat;
 
 use crate::camera::{DecodeError, DecodeParams, Decoder};
 use crate::markers::{
-    measure, Dictionary, Keyframe, KeyframeSelector, MarkerDetector, MarkerError,
-    MarkerMeasurement, MeasureConfig,
+    measure, Keyframe, KeyframeSelector, MarkerDetector, MarkerError, MarkerMeasurement,
+    MeasureConfig,
 };
 
 use super::geotag::Rig;
@@ -63,7 +64,7 @@ impl CameraFront {
     /// `dictionary`, keyframes below `threshold_px`.
     pub fn new(
         params: DecodeParams,
-        dictionary: Dictionary,
+        dictionary: ArucoDictionary,
         facing: Vec<usize>,
         measure: MeasureConfig,
         threshold_px: f64,

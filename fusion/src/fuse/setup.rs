@@ -9,7 +9,7 @@ use config::Config;
 use hal::velodyne::Calibration;
 
 use crate::camera::DecodeParams;
-use crate::markers::{Dictionary, MeasureConfig};
+use crate::markers::MeasureConfig;
 use crate::odometry::{OdometryConfig, RegistrationConfig};
 use crate::smoother::isam::IsamParams;
 use crate::smoother::noise::Robust;
@@ -31,8 +31,6 @@ pub enum SetupError {
     },
     #[error("markers.landmarks: {0}")]
     Survey(#[from] super::survey::SurveyError),
-    #[error("markers.dictionary: {0}")]
-    Dictionary(String),
     #[error(transparent)]
     Camera(#[from] super::camera::CameraFrontError),
 }
@@ -88,14 +86,6 @@ pub fn setup_from_config(cfg: &Config, base: &Path) -> Result<Setup, SetupError>
     };
     let params = DecodeParams::configured(&cfg.camera);
     let m = &cfg.markers;
-    // The config crate spells dictionaries as OpenCV's names, which `Dictionary` parses.
-    let name = serde_json::to_value(m.dictionary)
-        .ok()
-        .and_then(|v| v.as_str().map(str::to_owned))
-        .unwrap_or_default();
-    let dictionary: Dictionary = name
-        .parse()
-        .map_err(|e| SetupError::Dictionary(format!("{e}")))?;
     let facing = m
         .facing_sensors
         .iter()
@@ -106,7 +96,13 @@ pub fn setup_from_config(cfg: &Config, base: &Path) -> Result<Setup, SetupError>
         model: m.range_model.clone(),
         side_m: m.side_length_m,
     };
-    let camera = CameraFront::new(params, dictionary, facing, measure, m.keyframe_threshold_px)?;
+    let camera = CameraFront::new(
+        params,
+        m.dictionary,
+        facing,
+        measure,
+        m.keyframe_threshold_px,
+    )?;
     let n = &cfg.noise;
     let survey = match &m.landmarks {
         Some(p) => read_survey(&resolve(p))?,

@@ -15,6 +15,7 @@ use std::time::{Duration, Instant};
 
 use config::Config;
 use hal::ladybug::SENSORS;
+use hal::record::RunDir;
 use nalgebra::{Isometry3, Matrix2};
 
 use crate::camera::Intrinsics;
@@ -22,7 +23,7 @@ use crate::database::rows::platform_from_sensor;
 use crate::database::{
     Database, DatabaseError, FinalEstimate, FramePoseRow, FrameRow, GapKind as DbGapKind, GapRow,
     IntrinsicsRow, KeyframeRow, LandmarkEstimateRow, LandmarkRow, PlatformPoseRow, RunInfo,
-    SensorRow, FILE_NAME,
+    SensorRow,
 };
 
 use super::records::{FrameRecord, GapKind, Tag};
@@ -53,7 +54,7 @@ impl RunDatabase {
         survey: &[SurveyedMarker],
     ) -> Result<RunDatabase, DatabaseError> {
         let t0 = Instant::now();
-        let path: PathBuf = run_dir.join(FILE_NAME);
+        let path: PathBuf = RunDir::new(run_dir).database();
         let run_id = run_dir
             .file_name()
             .map(|n| n.to_string_lossy().into_owned())

@@ -1,16 +1,43 @@
-//! ArUco detection with OpenCV 4.6's contrib `aruco` module: markers of one predefined
-//! [`Dictionary`] found in a gray or colour image, each with its id and four sub-pixel corners.
+//! ArUco detection with OpenCV 4.6's contrib `aruco` module: markers of one
+//! [`ArucoDictionary`] found in a gray or colour image, each with its id and four sub-pixel
+//! corners.
 //!
 //! Pixel coordinates are OpenCV's: x right, y down, the centre of the top-left pixel at
 //! (0, 0), so a marker drawn into pixels `[x0, x0 + s)` has its outer corners at `x0 - 0.5`
 //! and `x0 + s - 0.5`.
 
-use opencv::aruco::{self, DetectorParameters, CORNER_REFINE_SUBPIX};
+use config::ArucoDictionary;
+use opencv::aruco::{self, DetectorParameters, CORNER_REFINE_SUBPIX, PREDEFINED_DICTIONARY_NAME};
 use opencv::core::{Mat, Point2f, Ptr, Vector, CV_8U};
 use opencv::imgproc;
 use opencv::prelude::*;
 
-use super::Dictionary;
+/// OpenCV's predefined dictionary of `dictionary`, for `getPredefinedDictionary`: the one
+/// place the configured name meets OpenCV's enum (the names are the same, upper case, with
+/// `DICT_` in front).
+pub const fn opencv_dictionary(dictionary: ArucoDictionary) -> PREDEFINED_DICTIONARY_NAME {
+    use ArucoDictionary as D;
+    use PREDEFINED_DICTIONARY_NAME as P;
+    match dictionary {
+        D::D4x4_50 => P::DICT_4X4_50,
+        D::D4x4_100 => P::DICT_4X4_100,
+        D::D4x4_250 => P::DICT_4X4_250,
+        D::D4x4_1000 => P::DICT_4X4_1000,
+        D::D5x5_50 => P::DICT_5X5_50,
+        D::D5x5_100 => P::DICT_5X5_100,
+        D::D5x5_250 => P::DICT_5X5_250,
+        D::D5x5_1000 => P::DICT_5X5_1000,
+        D::D6x6_50 => P::DICT_6X6_50,
+        D::D6x6_100 => P::DICT_6X6_100,
+        D::D6x6_250 => P::DICT_6X6_250,
+        D::D6x6_1000 => P::DICT_6X6_1000,
+        D::D7x7_50 => P::DICT_7X7_50,
+        D::D7x7_100 => P::DICT_7X7_100,
+        D::D7x7_250 => P::DICT_7X7_250,
+        D::D7x7_1000 => P::DICT_7X7_1000,
+        D::ArucoOriginal => P::DICT_ARUCO_ORIGINAL,
+    }
+}
 
 /// Why markers could not be detected.
 #[derive(Debug, thiserror::Error)]
@@ -105,7 +132,7 @@ impl DetectedMarker {
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub struct DetectorConfig {
     /// The dictionary the markers come from.
-    pub dictionary: Dictionary,
+    pub dictionary: ArucoDictionary,
     /// Half the side of the sub-pixel corner refinement window, pixels (the window is
     /// `2 * w + 1` pixels square).
     pub refine_window_px: u32,
@@ -118,7 +145,7 @@ pub struct DetectorConfig {
 impl Default for DetectorConfig {
     fn default() -> DetectorConfig {
         DetectorConfig {
-            dictionary: Dictionary::default(),
+            dictionary: ArucoDictionary::default(),
             // The refinement fits the corner to the image gradients in its window, which should
             // see only the two border edges meeting at the corner: one cell further in, code
             // cells' edges run parallel to them and pull the corner inwards. A 7x7 window stays
@@ -160,7 +187,7 @@ impl std::fmt::Debug for MarkerDetector {
 
 impl MarkerDetector {
     /// A detector for `dictionary` with the default settings ([`DetectorConfig::default`]).
-    pub fn new(dictionary: Dictionary) -> Result<MarkerDetector, MarkerError> {
+    pub fn new(dictionary: ArucoDictionary) -> Result<MarkerDetector, MarkerError> {
         MarkerDetector::with_config(DetectorConfig {
             dictionary,
             ..DetectorConfig::default()
@@ -182,7 +209,7 @@ impl MarkerDetector {
                 "refine_min_accuracy_px must be positive, got {accuracy}"
             )));
         }
-        let dictionary = aruco::get_predefined_dictionary(config.dictionary.to_opencv())
+        let dictionary = aruco::get_predefined_dictionary(opencv_dictionary(config.dictionary))
             .cv("aruco::getPredefinedDictionary")?;
         let mut parameters =
             DetectorParameters::create().cv("aruco::DetectorParameters::create")?;
@@ -270,6 +297,22 @@ impl MarkerDetector {
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn every_dictionary_is_opencvs_of_the_same_name_and_size() {
+        for (index, d) in ArucoDictionary::ALL.into_iter().enumerate() {
+            let cv = opencv_dictionary(d);
+            // OpenCV's enum name is the same name, upper case, with DICT_ in front, and it
+            // reads back as the same dictionary.
+            let name = format!("{cv:?}");
+            assert_eq!(name, format!("DICT_{}", d.as_str().to_ascii_uppercase()));
+            assert_eq!(name.parse::<ArucoDictionary>(), Ok(d));
+            assert_eq!(cv as i32, index as i32, "{d}: OpenCV's value");
+            let dict = aruco::get_predefined_dictionary(cv).unwrap();
+            assert_eq!(dict.marker_size(), d.bits() as i32, "{d}: bits");
+            assert_eq!(dict.bytes_list().rows(), d.id_count() as i32, "{d}: ids");
+        }
+    }
 
     fn close(a: [f64; 2], b: [f64; 2]) -> bool {
         (a[0] - b[0]).abs() < 1e-9 && (a[1] - b[1]).abs() < 1e-9

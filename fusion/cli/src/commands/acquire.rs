@@ -6,16 +6,16 @@ use std::process::ExitCode;
 use anyhow::Context;
 use clap::Args;
 
+use super::args::RuntimeDirArgs;
+
 /// `truthcart acquire --config FILE [--runtime-dir DIR]`
 #[derive(Debug, Args)]
 pub struct AcquireArgs {
     /// The cart configuration.
     #[arg(long)]
     pub config: PathBuf,
-    /// Directory of the control socket (`DIR/control.sock`); default $RUNTIME_DIRECTORY
-    /// (systemd's RuntimeDirectory=), else the directory of `ipc.control_socket`.
-    #[arg(long)]
-    pub runtime_dir: Option<PathBuf>,
+    #[command(flatten)]
+    pub runtime: RuntimeDirArgs,
 }
 
 /// `truthcart recover RUN_DIR`
@@ -30,11 +30,8 @@ pub struct RecoverArgs {
 
 /// Runs the daemon in the foreground until SIGTERM/SIGINT (what systemd starts).
 pub fn run(args: AcquireArgs) -> anyhow::Result<ExitCode> {
-    let config = ::config::Config::load(&args.config).map_err(|e| anyhow::anyhow!("{e}"))?;
-    let socket_path = contract::control::socket_path(
-        args.runtime_dir.as_deref(),
-        Some(&config.ipc.control_socket),
-    );
+    let config = super::load_config(&args.config)?;
+    let socket_path = args.runtime.socket_path(Some(&config));
     acquire::daemon::run(acquire::daemon::DaemonOptions {
         config,
         config_path: std::path::absolute(&args.config).unwrap_or(args.config),

@@ -6,8 +6,8 @@ use std::process::ExitCode;
 
 use anyhow::{bail, Context};
 use clap::{ArgGroup, Args, Subcommand};
+use config::ArucoDictionary;
 use fusion::calibrate::{self, report, Calibration, Model, RangeSample};
-use fusion::markers::Dictionary;
 
 /// `truthcart calibrate ...`
 #[derive(Debug, Subcommand)]
@@ -29,9 +29,10 @@ pub struct RangeArgs {
     /// marker-range` writes: the marker is detected in each image and its area used.
     #[arg(long)]
     images: Option<PathBuf>,
-    /// Dictionary of the marker in `--images`.
-    #[arg(long, default_value_t = Dictionary::default(), requires = "images")]
-    dictionary: Dictionary,
+    /// Dictionary of the marker in `--images`: 4x4_50 ... 7x7_1000 or aruco_original (the
+    /// names of the configuration's markers.dictionary).
+    #[arg(long, default_value_t = ArucoDictionary::default(), requires = "images")]
+    dictionary: ArucoDictionary,
     /// Marker id to measure in `--images` (default: the only marker in each image).
     #[arg(long, requires = "images")]
     id: Option<u32>,
@@ -131,7 +132,7 @@ fn load_samples(args: &RangeArgs) -> anyhow::Result<Vec<RangeSample>> {
 
 fn from_images(
     dir: &Path,
-    dictionary: Dictionary,
+    dictionary: ArucoDictionary,
     id: Option<u32>,
 ) -> anyhow::Result<Vec<RangeSample>> {
     let measured = calibrate::samples_from_images(dir, dictionary, id)?;

@@ -15,6 +15,7 @@ use hal::ladybug::frame::Frame;
 use hal::ladybug::raw::RawFrame;
 use hal::ladybug::{ErrorCounts, ErrorKind, Mode, SENSORS};
 use hal::record::frame_store::FrameStoreSource;
+use hal::record::RunDir;
 use hal::source::{CameraFrameMeta, CameraSource};
 
 /// `truthcart camera ...`
@@ -243,13 +244,13 @@ enum Input {
 /// The plane size of the images the run's `run.toml` (beside the `camera/` directory `dir`)
 /// describes, when it differs from the Ladybug3's 1616x1232.
 fn recorded_plane_size(dir: &Path) -> anyhow::Result<Option<(usize, usize)>> {
-    let Some(run_toml) = dir.parent().map(|p| p.join("run.toml")) else {
+    let Some(run_toml) = dir.parent().map(|p| RunDir::new(p).run_toml()) else {
         return Ok(None);
     };
     if !run_toml.is_file() {
         return Ok(None);
     }
-    let cart = config::Config::load(&run_toml).map_err(|e| anyhow::anyhow!("{e}"))?;
+    let cart = super::load_config(&run_toml)?;
     let s0 = cart.camera.sensors.get(config::camera::SensorId::S0);
     let (w, h) = (s0.width as usize, s0.height as usize);
     Ok(
@@ -265,7 +266,7 @@ fn collect_inputs(inputs: &[PathBuf]) -> anyhow::Result<Vec<Input>> {
     let mut files = Vec::new();
     let mut stores = Vec::new();
     for input in inputs {
-        let store_dir = [input.clone(), input.join("camera")]
+        let store_dir = [input.clone(), RunDir::new(input).camera_dir()]
             .into_iter()
             .find(|d| d.join(hal::record::frame_store::DATA_FILE).is_file());
         if let Some(dir) = store_dir {
@@ -275,7 +276,7 @@ fn collect_inputs(inputs: &[PathBuf]) -> anyhow::Result<Vec<Input>> {
         }
         if input.is_dir() {
             let mut found = Vec::new();
-            for dir in [input.clone(), input.join("camera")] {
+            for dir in [input.clone(), RunDir::new(input).camera_dir()] {
                 if !dir.is_dir() {
                     continue;
                 }

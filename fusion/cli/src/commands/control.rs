@@ -1,6 +1,5 @@
 //! `truthcart start|stop|status`: the control CLI of a running `truthcart acquire`.
 
-use std::path::PathBuf;
 use std::process::ExitCode;
 use std::time::Duration;
 
@@ -8,21 +7,23 @@ use clap::Args;
 use contract::control::{client, Request, Status};
 use serde_json::Value;
 
+use super::args::RuntimeDirArgs;
+
 /// Options shared by `start`, `stop` and `status`.
 #[derive(Debug, Args)]
 pub struct ControlArgs {
     /// Print the daemon's reply as JSON (the stable format: see contract::control).
     #[arg(long)]
     pub json: bool,
-    /// Directory of the daemon's control socket (`DIR/control.sock`); default
-    /// $RUNTIME_DIRECTORY, else /run/truthcart.
-    #[arg(long)]
-    pub runtime_dir: Option<PathBuf>,
+    #[command(flatten)]
+    pub runtime: RuntimeDirArgs,
 }
 
 /// Sends `request` and prints the reply; exit 1 when the daemon says `"ok": false`.
 pub fn run(request: Request, args: ControlArgs) -> anyhow::Result<ExitCode> {
-    let socket = contract::control::socket_path(args.runtime_dir.as_deref(), None);
+    // No configuration here: the socket is --runtime-dir's, $RUNTIME_DIRECTORY's or the
+    // default one.
+    let socket = args.runtime.socket_path(None);
     // A stop waits for both files to be synced and closed: give it time.
     let reply = client::request(&socket, request, Duration::from_secs(60))?;
     let ok = reply["ok"].as_bool().unwrap_or(false);

@@ -14,8 +14,11 @@ use std::time::{Duration, Instant};
 use anyhow::{bail, Context};
 use clap::Args;
 use contract::control::{client, Request};
+use hal::record::{run_dir, RunDir};
 use indicatif::{ProgressBar, ProgressStyle};
 use serde_json::Value;
+
+use super::args::RuntimeDirArgs;
 
 /// `truthcart demo [--out DIR]`
 #[derive(Debug, Args)]
@@ -157,14 +160,14 @@ pub fn run(mut args: DemoArgs) -> anyhow::Result<ExitCode> {
     })
     .to_string();
     let stamp_path = out.join("sim.stamp");
-    let sim_run = hal::record::RunDir::new(&sim);
+    let sim_run = RunDir::new(&sim);
     // A run simulated by another build whose run.toml this one no longer reads (a config key
     // removed since) is simulated again rather than failing later.
     let reuse = !args.fresh
         && std::fs::read_to_string(&stamp_path).is_ok_and(|s| s == stamp)
         && sim_run.truth().camera_frames_csv().is_file()
         && std::fs::read_to_string(sim_run.run_toml())
-            .is_ok_and(|t| config::Config::from_toml_str(&t, "run.toml").is_ok());
+            .is_ok_and(|t| config::Config::from_toml_str(&t, run_dir::RUN_TOML).is_ok());
     if reuse {
         println!(
             "[1/5] simulated run: reusing {} (same settings; --fresh to redo)",
@@ -204,10 +207,10 @@ pub fn run(mut args: DemoArgs) -> anyhow::Result<ExitCode> {
             started.elapsed().as_secs_f64()
         );
     }
-    let total_packets = count_packets(&sim.join("lidar.pcap"))?;
+    let total_packets = count_packets(&sim_run.lidar_pcap())?;
     // The recording is the simulated run again (pcap and frame store); the daemon stops a run
     // that would leave less than its margin free, so check before starting.
-    let run_bytes = dir_bytes(&sim.join("lidar.pcap")) + dir_bytes(&sim.join("camera"));
+    let run_bytes = dir_bytes(&sim_run.lidar_pcap()) + dir_bytes(&sim_run.camera_dir());
     let need = run_bytes + MIN_FREE_BYTES;
     if let Some((free, _)) = acquire::daemon::disk_space(&out) {
         if free < need {
@@ -221,7 +224,7 @@ pub fn run(mut args: DemoArgs) -> anyhow::Result<ExitCode> {
             );
         }
     }
-    let total_frames = hal::record::frame_store::FrameStore::open(&sim.join("camera"))
+    let total_frames = hal::record::frame_store::FrameStore::open(&sim_run.camera_dir())
         .map(|s| s.len())
         .unwrap_or(0);
 
@@ -233,7 +236,12 @@ pub fn run(mut args: DemoArgs) -> anyhow::Result<ExitCode> {
     std::fs::create_dir_all(&runtime)?;
     let port = free_udp_port()?;
     let cart_path = out.join("cart.toml");
-    write_cart_config(&sim, &cart_path, &runs, &runtime, port, args.speed)?;
+    // The replay and fusion are given --runtime-dir, so the socket is where this says.
+    let runtime_args = RuntimeDirArgs {
+        runtime_dir: Some(runtime.clone()),
+    };
+    let socket = runtime_args.socket_path(None);
+    write_cart_config(&sim_run, &cart_path, &runs, &socket, port, args.speed)?;
 
     // 3. The processes: `truthcart replay` (the acquisition daemon replaying the simulated
     // run, re-recording it) and fusion; the replay sends nothing before fusion subscribes.
@@ -253,7 +261,6 @@ pub fn run(mut args: DemoArgs) -> anyhow::Result<ExitCode> {
             .stdout(log_file(&replay_json)?)
             .stderr(log_file(&out.join("acquire.log"))?),
     )?;
-    let socket = runtime.join(contract::control::SOCKET_NAME);
     let deadline = Instant::now() + Duration::from_secs(30);
     while status(&socket).is_none() {
         if Instant::now() > deadline {
@@ -274,7 +281,7 @@ pub fn run(mut args: DemoArgs) -> anyhow::Result<ExitCode> {
             .arg("--runtime-dir")
             .arg(&runtime)
             .arg("--truth")
-            .arg(sim.join("truth"))
+            .arg(sim_run.truth_dir())
             .arg("--ready-file")
             .arg(&ready)
             .arg("--json")
@@ -424,14 +431,14 @@ fn count_packets(pcap: &Path) -> anyhow::Result<u64> {
 /// frames aligned with the LIDAR stream, recordings and sockets under the demo directory,
 /// the survey the simulator wrote, and the noise the simulator models.
 fn write_cart_config(
-    sim: &Path,
+    sim: &RunDir,
     path: &Path,
     runs: &Path,
-    runtime: &Path,
+    socket: &Path,
     port: u16,
     speed: f64,
 ) -> anyhow::Result<()> {
-    let text = std::fs::read_to_string(sim.join("run.toml")).context("the simulated run.toml")?;
+    let text = std::fs::read_to_string(sim.run_toml()).context("the simulated run.toml")?;
     let mut doc: toml::Table = text.parse().context("parsing the simulated run.toml")?;
     let table = |doc: &mut toml::Table, k: &str| -> anyhow::Result<toml::Table> {
         Ok(doc
@@ -448,11 +455,11 @@ fn write_cart_config(
     set(&mut lidar, "port", i64::from(port).into());
     let mut camera = table(&mut doc, "camera")?;
     set(&mut camera, "backend", "replay".into());
-    set(&mut camera, "replay_path", p(sim));
+    set(&mut camera, "replay_path", p(sim.root()));
     set(&mut camera, "replay_speed", speed.into());
     set(&mut camera, "replay_anchor", "lidar".into());
     let mut markers = table(&mut doc, "markers")?;
-    set(&mut markers, "landmarks", p(&sim.join("truth/survey.csv")));
+    set(&mut markers, "landmarks", p(&sim.truth().survey_csv()));
     // PnP needs no per-camera fit; the thesis's area model is for its own camera (run
     // `truthcart calibrate range` on this camera's images to use it).
     set(&mut markers, "range_method", "pnp".into());
@@ -484,11 +491,7 @@ fn write_cart_config(
         "service_prefix",
         format!("truthcart-demo-{}", std::process::id()).into(),
     );
-    set(
-        &mut ipc,
-        "control_socket",
-        p(&runtime.join(contract::control::SOCKET_NAME)),
-    );
+    set(&mut ipc, "control_socket", p(socket));
     for (k, t) in [
         ("lidar", lidar),
         ("camera", camera),
@@ -503,7 +506,7 @@ fn write_cart_config(
     // Validate it the way the daemon will.
     let tmp = path.with_extension("toml.tmp");
     std::fs::write(&tmp, &text)?;
-    config::Config::load(&tmp).map_err(|e| anyhow::anyhow!("the demo's cart config: {e}"))?;
+    super::load_config(&tmp).context("the demo's cart config")?;
     std::fs::rename(&tmp, path)?;
     Ok(())
 }

@@ -6,8 +6,9 @@ use std::process::ExitCode;
 
 use anyhow::{bail, Context};
 use clap::ValueEnum;
-use fusion::database::{Database, Source, FILE_NAME};
+use fusion::database::{Database, Source};
 use fusion::export::{choose_source, colmap, csv, images, tum};
+use hal::record::RunDir;
 
 /// Export format.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, ValueEnum)]
@@ -55,7 +56,7 @@ pub fn run(args: ExportArgs) -> anyhow::Result<ExitCode> {
     if args.images && args.format != FormatArg::Colmap {
         bail!("--images goes with --format colmap (the model names the images)");
     }
-    let db = Database::open(&args.run_dir.join(FILE_NAME))?;
+    let db = Database::open(&RunDir::new(&args.run_dir).database())?;
     let source = choose_source(
         &db,
         args.source.map(|s| match s {
@@ -97,7 +98,7 @@ pub fn run(args: ExportArgs) -> anyhow::Result<ExitCode> {
             if args.images {
                 let toml = db.meta("config_toml")?.unwrap_or_default();
                 let cart = config::Config::from_toml_str(&toml, "run_meta.config_toml")
-                    .map_err(|e| anyhow::anyhow!("the run's configuration: {e}"))?;
+                    .context("the run's configuration")?;
                 let n = images::export(
                     &args.run_dir,
                     &frames,

@@ -10,12 +10,14 @@ use anyhow::Context;
 use clap::Args;
 use serde::Serialize;
 
+use super::args::RuntimeDirArgs;
 use crate::truth::{compare, write_truth_tum, TruthReport};
 use fusion::fuse::live::run_live;
 use fusion::fuse::offline::feed_run_dir;
 use fusion::fuse::setup::setup_from_config;
 use fusion::fuse::store::RunDatabase;
 use fusion::fuse::{FusionRun, FLUSH_INTERVAL};
+use hal::record::RunDir;
 
 /// "passes: markers" histogram, e.g. `3 passes: 24 markers` (one keyframe per pass).
 fn keyframes_per_marker(fusion: &FusionRun) -> String {
@@ -52,9 +54,9 @@ pub struct FuseArgs {
     /// fusion.graph in the run directory.
     #[arg(long)]
     graph: Option<PathBuf>,
-    /// Directory of the daemon's control socket (default: from ipc.control_socket).
-    #[arg(long)]
-    runtime_dir: Option<PathBuf>,
+    // Live fusion only: where the daemon's control socket is.
+    #[command(flatten)]
+    runtime: RuntimeDirArgs,
     /// Create this file once subscribed (for scripts that must not start streaming before).
     #[arg(long)]
     ready_file: Option<PathBuf>,
@@ -101,10 +103,10 @@ pub fn run(args: FuseArgs) -> anyhow::Result<ExitCode> {
     let stop = super::termination::termination_flag().context("signal handling")?;
     let config_path = match (&args.config, &args.run) {
         (Some(c), _) => c.clone(),
-        (None, Some(run)) => run.join("run.toml"),
+        (None, Some(run)) => RunDir::new(run).run_toml(),
         (None, None) => anyhow::bail!("live fusion needs --config FILE (the daemon's)"),
     };
-    let mut cfg = config::Config::load(&config_path).map_err(|e| anyhow::anyhow!("{e}"))?;
+    let mut cfg = super::load_config(&config_path)?;
     if let Some(s) = &args.survey {
         cfg.markers.landmarks =
             Some(std::fs::canonicalize(s).with_context(|| format!("{}", s.display()))?);
@@ -116,7 +118,7 @@ pub fn run(args: FuseArgs) -> anyhow::Result<ExitCode> {
     let t0 = Instant::now();
     let (run_dir, database, database_s, datagrams, frames, dropped) = match &args.run {
         Some(run_dir) => {
-            let db_path = run_dir.join(fusion::database::FILE_NAME);
+            let db_path = RunDir::new(run_dir).database();
             if args.force && db_path.exists() {
                 for ext in ["", "-wal", "-shm"] {
                     let _ = std::fs::remove_file(format!("{}{ext}", db_path.display()));
@@ -149,10 +151,7 @@ pub fn run(args: FuseArgs) -> anyhow::Result<ExitCode> {
             )
         }
         None => {
-            let socket = contract::control::socket_path(
-                args.runtime_dir.as_deref(),
-                Some(&cfg.ipc.control_socket),
-            );
+            let socket = args.runtime.socket_path(Some(&cfg));
             let report = run_live(
                 &cfg,
                 &socket,
@@ -165,7 +164,7 @@ pub fn run(args: FuseArgs) -> anyhow::Result<ExitCode> {
             let database = report
                 .run_dir
                 .as_ref()
-                .map(|d| d.join(fusion::database::FILE_NAME).display().to_string())
+                .map(|d| RunDir::new(d).database().display().to_string())
                 .unwrap_or_default();
             (
                 report.run_dir.clone(),
@@ -186,7 +185,7 @@ pub fn run(args: FuseArgs) -> anyhow::Result<ExitCode> {
     let truth = match (&args.truth, &run_dir) {
         (Some(dir), Some(run_dir)) => {
             let truth = hal::record::TruthDir::new(dir);
-            let tum = hal::record::RunDir::new(run_dir).truth_platform_tum();
+            let tum = RunDir::new(run_dir).truth_platform_tum();
             write_truth_tum(&fusion, &truth, &tum, cfg.fusion.platform_height_m)?;
             Some(compare(&fusion, &truth)?)
         }
@@ -196,7 +195,7 @@ pub fn run(args: FuseArgs) -> anyhow::Result<ExitCode> {
         let graph_path = args
             .graph
             .clone()
-            .unwrap_or_else(|| run_dir.join("fusion.graph"));
+            .unwrap_or_else(|| RunDir::new(run_dir).graph());
         write_graph(&fusion, &graph_path)?;
     }
     let t = fusion.times;

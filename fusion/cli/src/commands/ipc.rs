@@ -453,11 +453,7 @@ fn listen(args: ListenArgs) -> anyhow::Result<ExitCode> {
     // First, before any other thread: the signal mask is inherited.
     let stop = super::termination::termination_flag().context("taking SIGTERM/SIGINT")?;
     let ipc: IpcConfig = match &args.config {
-        Some(path) => {
-            ::config::Config::load(path)
-                .map_err(|e| anyhow::anyhow!("{e}"))?
-                .ipc
-        }
+        Some(path) => super::load_config(path)?.ipc,
         None => IpcConfig::default(),
     };
     let started = Instant::now();

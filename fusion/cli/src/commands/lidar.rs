@@ -6,7 +6,7 @@ use std::path::{Path, PathBuf};
 use std::process::ExitCode;
 
 use anyhow::{bail, Context};
-use clap::{Subcommand, ValueEnum};
+use clap::{Args, Subcommand, ValueEnum};
 use hal::pcap::{
     PcapFile, PcapStats, PcapWriter, PcapWriterOptions, VELODYNE_DATA_PORT, VELODYNE_POSITION_PORT,
 };
@@ -17,15 +17,24 @@ use hal::velodyne::scan::{Scan, ScanAssembler, ScanConfig};
 use hal::velodyne::status::StatusCycleAssembler;
 use hal::velodyne::test_pattern::{TestPattern, TestPatternConfig};
 use hal::velodyne::{Bank, Calibration, Model};
+use rig::CalibrationChoice;
 use serde::Serialize;
+
+use super::args::CaptureArgs;
 
 /// `truthcart lidar ...`
 #[derive(Debug, Subcommand)]
 pub enum LidarCommand {
     /// Summarise a Velodyne pcap: packets, scans, RPM, gaps, time span, calibration source.
+    ///
+    /// The calibration line says which calibration decodes the capture and where it came
+    /// from (--calibration, the unit's stream, or the bundled default), and, when a file is
+    /// given and the stream carries a block too, how many fields of the two differ.
     Info {
         #[command(flatten)]
         input: CaptureArgs,
+        #[command(flatten)]
+        decode: DecodeArgs,
         /// Print one JSON object instead of the text summary.
         #[arg(long)]
         json: bool,
@@ -34,6 +43,8 @@ pub enum LidarCommand {
     Dump {
         #[command(flatten)]
         input: CaptureArgs,
+        #[command(flatten)]
+        decode: DecodeArgs,
         /// Output format.
         #[arg(long, value_enum, default_value_t = DumpFormat::Csv)]
         format: DumpFormat,
@@ -47,12 +58,16 @@ pub enum LidarCommand {
         /// The pcap file to write.
         #[arg(long)]
         out: PathBuf,
-        /// Sensor model.
+        /// Sensor model to simulate.
         #[arg(long, value_enum, default_value_t = ModelArg::Hdl64eS2)]
         model: ModelArg,
-        /// Calibration to encode (default: the bundled HDL-64E S2.1 unit, or the HDL-32E's
-        /// fixed angles).
-        #[arg(long)]
+        /// The calibration to simulate (vendor db.xml or ROS YAML), not one to decode with.
+        ///
+        /// The synthetic returns are made with its angles and offsets, and an HDL-64E S2
+        /// capture streams it in its status bytes, so that readers of the capture find it
+        /// there. Default: the model's bundled calibration (HDL-64E S2: the S2.1 unit of
+        /// 64e_s2.1-sztaki.yaml; HDL-32E: its fixed angles).
+        #[arg(long, value_name = "FILE")]
         calibration: Option<PathBuf>,
         /// Revolutions to write (15 at 600 RPM carries one whole calibration cycle: 4160
         /// packets).
@@ -67,16 +82,10 @@ pub enum LidarCommand {
     },
 }
 
-/// The capture and how to decode it.
-#[derive(Debug, clap::Args)]
-pub struct CaptureArgs {
-    /// The pcap or pcapng file.
-    #[arg(long)]
-    pcap: PathBuf,
-    /// Calibration file (vendor db.xml or ROS YAML). Without it an HDL-64E S2 capture is
-    /// decoded with the calibration block the unit streams in its status bytes.
-    #[arg(long)]
-    calibration: Option<PathBuf>,
+/// How `lidar info` and `lidar dump` read the capture's packets (the capture itself and its
+/// calibration are the shared [`CaptureArgs`]).
+#[derive(Debug, Clone, Args)]
+pub struct DecodeArgs {
     /// Sensor model (auto: lower-bank blocks mean an HDL-64E, otherwise an HDL-32E).
     #[arg(long, value_enum, default_value_t = ModelArg::Auto)]
     model: ModelArg,
@@ -91,11 +100,25 @@ pub struct CaptureArgs {
 /// `--model`
 #[derive(Debug, Clone, Copy, PartialEq, Eq, ValueEnum)]
 pub enum ModelArg {
+    /// Told from the data packets (reading only).
     Auto,
+    /// Velodyne HDL-64E S2.
     #[value(name = "hdl64e_s2")]
     Hdl64eS2,
+    /// Velodyne HDL-32E.
     #[value(name = "hdl32e")]
     Hdl32e,
+}
+
+impl ModelArg {
+    /// The HAL's model, `None` for [`ModelArg::Auto`].
+    pub fn model(self) -> Option<Model> {
+        match self {
+            ModelArg::Auto => None,
+            ModelArg::Hdl64eS2 => Some(Model::Hdl64eS2),
+            ModelArg::Hdl32e => Some(Model::Hdl32e),
+        }
+    }
 }
 
 /// `--format`
@@ -108,8 +131,17 @@ pub enum DumpFormat {
 
 pub fn run(cmd: LidarCommand) -> anyhow::Result<ExitCode> {
     match cmd {
-        LidarCommand::Info { input, json } => info(&input, json),
-        LidarCommand::Dump { input, format, out } => dump(&input, format, out.as_deref()),
+        LidarCommand::Info {
+            input,
+            decode,
+            json,
+        } => info(&input, &decode, json),
+        LidarCommand::Dump {
+            input,
+            decode,
+            format,
+            out,
+        } => dump(&input, &decode, format, out.as_deref()),
         LidarCommand::Synth {
             out,
             model,
@@ -121,13 +153,18 @@ pub fn run(cmd: LidarCommand) -> anyhow::Result<ExitCode> {
     }
 }
 
-/// An opened capture with its model and calibration settled.
-struct Capture {
+/// An opened capture with its model and calibration settled: what every command that reads
+/// a capture (`lidar info`, `lidar dump`, `odometry`) starts from.
+pub(crate) struct Capture {
     file: PcapFile,
     port: u16,
-    model: Model,
+    /// The sensor model, given or detected.
+    pub(crate) model: Model,
     model_detected: bool,
-    calibration: Calibration,
+    /// The calibration that decodes the capture.
+    pub(crate) calibration: Calibration,
+    /// Where [`Capture::calibration`] came from.
+    pub(crate) choice: CalibrationChoice,
     /// The calibration block the stream carried, if any.
     streamed: Option<Calibration>,
     /// Differences between the given file and the streamed block.
@@ -135,46 +172,44 @@ struct Capture {
 }
 
 impl Capture {
-    fn open(args: &CaptureArgs) -> anyhow::Result<Capture> {
-        let file = PcapFile::open(&args.pcap)?;
-        let (model, model_detected) = match args.model {
-            ModelArg::Hdl64eS2 => (Model::Hdl64eS2, false),
-            ModelArg::Hdl32e => (Model::Hdl32e, false),
-            ModelArg::Auto => (detect_model(&file, args.port)?, true),
+    /// Opens `input.pcap` as a capture of `model` (detected from the packets for
+    /// [`ModelArg::Auto`]) with its data packets on UDP `port`, and settles its calibration
+    /// by `rig::calibration`'s rule: `input.calibration` if given, else the block the unit
+    /// streamed, else the model's bundled default.
+    pub(crate) fn open(input: &CaptureArgs, model: ModelArg, port: u16) -> anyhow::Result<Capture> {
+        let file = PcapFile::open(&input.pcap)?;
+        let (model, model_detected) = match model.model() {
+            Some(model) => (model, false),
+            None => (detect_model(&file, port)?, true),
         };
         // The status-byte cycle is an HDL-64E S2 feature; a 32E sends constant factory bytes.
         let streamed = match model {
-            Model::Hdl64eS2 => streamed_calibration(&file, args.port)?,
+            Model::Hdl64eS2 => streamed_calibration(&file, port)?,
             Model::Hdl32e => None,
         };
-        let given = match &args.calibration {
-            Some(path) => Some(
-                Calibration::load(path)
-                    .with_context(|| format!("calibration {}", path.display()))?,
-            ),
-            None => None,
+        let (calibration, choice) =
+            rig::calibration(model, input.calibration.as_deref(), streamed.clone())?;
+        // A given file is what decodes; the unit's own block is still worth comparing with it.
+        let differences = match (&choice, &streamed) {
+            (CalibrationChoice::File(_), Some(streamed)) => calibration.compare(streamed),
+            _ => Vec::new(),
         };
-        let (calibration, differences) = match (given, &streamed, model) {
-            (Some(given), Some(streamed), _) => {
-                let differences = given.compare(streamed);
-                (given, differences)
-            }
-            (Some(given), None, _) => (given, Vec::new()),
-            (None, Some(streamed), _) => (streamed.clone(), Vec::new()),
-            (None, None, Model::Hdl32e) => (Calibration::hdl32e(), Vec::new()),
-            (None, None, Model::Hdl64eS2) => bail!(
-                "{}: no calibration: the capture carries no complete calibration block in its \
-                 status bytes (S2.1 firmware streams one every 4160 packets; older units never \
-                 do): pass --calibration db.xml|calibration.yaml",
-                args.pcap.display()
-            ),
-        };
+        if choice == CalibrationChoice::Bundled && model == Model::Hdl64eS2 {
+            log::warn!(
+                "{}: no --calibration and no complete calibration block in the status bytes \
+                 (S2.1 firmware streams one every 4160 packets; older units never do): \
+                 decoding with the bundled HDL-64E S2.1 calibration, another unit's; pass \
+                 --calibration db.xml|calibration.yaml for this unit's",
+                input.pcap.display()
+            );
+        }
         Ok(Capture {
             file,
-            port: args.port,
+            port,
             model,
             model_detected,
             calibration,
+            choice,
             streamed,
             differences,
         })
@@ -348,6 +383,8 @@ struct InfoJson {
     model: &'static str,
     model_detected: bool,
     calibration_source: String,
+    /// `file`, `streamed` or `bundled`: which branch of the calibration rule decoded.
+    calibration_choice: &'static str,
     calibration_lasers: usize,
     streamed_calibration: bool,
     calibration_differences: usize,
@@ -371,9 +408,9 @@ struct InfoJson {
     position: PositionSummary,
 }
 
-fn info(args: &CaptureArgs, json: bool) -> anyhow::Result<ExitCode> {
-    let capture = Capture::open(args)?;
-    let summary = capture.decode(args.cut_angle_deg, |_| Ok(()))?;
+fn info(args: &CaptureArgs, decode: &DecodeArgs, json: bool) -> anyhow::Result<ExitCode> {
+    let capture = Capture::open(args, decode.model, decode.port)?;
+    let summary = capture.decode(decode.cut_angle_deg, |_| Ok(()))?;
     let rpm_mean = (!summary.rpm.is_empty())
         .then(|| summary.rpm.iter().sum::<f64>() / summary.rpm.len() as f64);
     let rpm_min = summary.rpm.iter().copied().reduce(f64::min);
@@ -383,6 +420,11 @@ fn info(args: &CaptureArgs, json: bool) -> anyhow::Result<ExitCode> {
         model: capture.model.name(),
         model_detected: capture.model_detected,
         calibration_source: capture.calibration.source.to_string(),
+        calibration_choice: match capture.choice {
+            CalibrationChoice::File(_) => "file",
+            CalibrationChoice::Streamed => "streamed",
+            CalibrationChoice::Bundled => "bundled",
+        },
         calibration_lasers: capture.calibration.lasers.len(),
         streamed_calibration: capture.streamed.is_some(),
         calibration_differences: capture.differences.len(),
@@ -425,9 +467,14 @@ fn info(args: &CaptureArgs, json: bool) -> anyhow::Result<ExitCode> {
         if r.model_detected { " (detected)" } else { "" }
     );
     println!(
-        "calibration  {} ({} lasers){}",
+        "calibration  {} ({} lasers, {}){}",
         r.calibration_source,
         r.calibration_lasers,
+        match capture.choice {
+            CalibrationChoice::File(_) => "--calibration",
+            CalibrationChoice::Streamed => "streamed by the unit",
+            CalibrationChoice::Bundled => "bundled default",
+        },
         match (&capture.streamed, args.calibration.is_some()) {
             (Some(_), true) => format!(
                 "; the stream's own block differs in {} fields",
@@ -501,8 +548,13 @@ fn info(args: &CaptureArgs, json: bool) -> anyhow::Result<ExitCode> {
     Ok(ExitCode::SUCCESS)
 }
 
-fn dump(args: &CaptureArgs, format: DumpFormat, out: Option<&Path>) -> anyhow::Result<ExitCode> {
-    let capture = Capture::open(args)?;
+fn dump(
+    args: &CaptureArgs,
+    decode: &DecodeArgs,
+    format: DumpFormat,
+    out: Option<&Path>,
+) -> anyhow::Result<ExitCode> {
+    let capture = Capture::open(args, decode.model, decode.port)?;
     let sink: Box<dyn Write> = match out {
         Some(path) => {
             Box::new(File::create(path).with_context(|| format!("creating {}", path.display()))?)
@@ -512,7 +564,7 @@ fn dump(args: &CaptureArgs, format: DumpFormat, out: Option<&Path>) -> anyhow::R
     let mut w = BufWriter::with_capacity(1 << 20, sink);
     // PCD and PLY headers carry the point count up front: decode once to count, then write.
     if format != DumpFormat::Csv {
-        let summary = capture.decode(args.cut_angle_deg, |_| Ok(()))?;
+        let summary = capture.decode(decode.cut_angle_deg, |_| Ok(()))?;
         write_header(&mut w, format, summary.points)?;
     } else {
         writeln!(
@@ -520,7 +572,7 @@ fn dump(args: &CaptureArgs, format: DumpFormat, out: Option<&Path>) -> anyhow::R
             "scan,laser,ring,azimuth_deg,distance_m,x,y,z,intensity,t_s"
         )?;
     }
-    let summary = capture.decode(args.cut_angle_deg, |scan| {
+    let summary = capture.decode(decode.cut_angle_deg, |scan| {
         for p in &scan.points {
             match format {
                 DumpFormat::Csv => writeln!(
@@ -596,12 +648,8 @@ fn synth(
     rpm: f64,
     seed: u64,
 ) -> anyhow::Result<ExitCode> {
-    let model = match model {
-        ModelArg::Hdl64eS2 => Model::Hdl64eS2,
-        ModelArg::Hdl32e => Model::Hdl32e,
-        ModelArg::Auto => {
-            bail!("--model auto means nothing when writing: pick hdl64e_s2 or hdl32e")
-        }
+    let Some(model) = model.model() else {
+        bail!("--model auto means nothing when writing: pick hdl64e_s2 or hdl32e")
     };
     if !(rpm.is_finite() && (60.0..=1200.0).contains(&rpm)) {
         bail!("--rpm {rpm} is out of range 60..=1200");
@@ -609,13 +657,9 @@ fn synth(
     if !(revolutions.is_finite() && revolutions > 0.0 && revolutions <= 100_000.0) {
         bail!("--revolutions {revolutions} is out of range (0, 100000]");
     }
-    let calibration = match (calibration, model) {
-        (Some(path), _) => {
-            Calibration::load(path).with_context(|| format!("calibration {}", path.display()))?
-        }
-        (None, Model::Hdl64eS2) => Calibration::builtin_hdl64e_s2(),
-        (None, Model::Hdl32e) => Calibration::hdl32e(),
-    };
+    // The calibration to simulate: the file, else the model's bundled one. (Nothing is
+    // streamed yet: this capture is what will stream it.)
+    let (calibration, _) = rig::calibration(model, calibration, None)?;
     let revolution_us = 60e6 / rpm;
     let packets = (revolutions * revolution_us / model.packet_period_us()).ceil() as u64;
     let config = TestPatternConfig {

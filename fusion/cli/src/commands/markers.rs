@@ -6,8 +6,9 @@ use std::process::ExitCode;
 
 use anyhow::{bail, Context};
 use clap::Subcommand;
+use config::ArucoDictionary;
 use fusion::camera::{Intrinsics, Rectifier};
-use fusion::markers::{DetectedMarker, Dictionary, MarkerDetector};
+use fusion::markers::{DetectedMarker, MarkerDetector};
 use opencv::imgcodecs;
 use opencv::prelude::*;
 use serde::Serialize;
@@ -23,9 +24,10 @@ pub enum MarkersCommand {
     Detect {
         /// The image (any format OpenCV reads: PNG, JPEG, ...).
         image: PathBuf,
-        /// The marker dictionary: 4x4_50 ... 7x7_1000.
-        #[arg(long, default_value_t = Dictionary::default())]
-        dictionary: Dictionary,
+        /// The marker dictionary: 4x4_50 ... 7x7_1000 or aruco_original (the names of the
+        /// configuration's markers.dictionary).
+        #[arg(long, default_value_t = ArucoDictionary::default())]
+        dictionary: ArucoDictionary,
         /// The camera's intrinsics: a TOML file with `fx`, `fy`, `cx`, `cy` and optionally
         /// `k1`, `k2`, `p1`, `p2`, `k3` (OpenCV's plumb-bob model; the keys of a
         /// `[camera.sensors.sN]` table), for the image's size. The image is rectified first
@@ -121,7 +123,7 @@ struct JsonMarker {
 
 fn detect(
     path: &Path,
-    dictionary: Dictionary,
+    dictionary: ArucoDictionary,
     intrinsics: Option<&Path>,
     json: bool,
 ) -> anyhow::Result<ExitCode> {

@@ -1,6 +1,7 @@
 //! Command-line front end: argument parsing and dispatch to the library crates.
 
 pub mod acquire;
+pub mod args;
 pub mod calibrate;
 pub mod camera;
 pub mod config;
@@ -17,6 +18,7 @@ pub mod sim;
 pub mod solve;
 pub mod termination;
 
+use std::path::Path;
 use std::process::ExitCode;
 
 use clap::{Parser, Subcommand};
@@ -80,6 +82,13 @@ pub enum Command {
         cmd: markers::MarkersCommand,
     },
     /// LIDAR odometry over a capture: one pose per scan (TUM), between factors, degeneracy.
+    ///
+    /// The capture is an HDL-64E S2's, decoded by the calibration rule every capture reader
+    /// follows (see --calibration). Changed: without --calibration, `odometry` used to decode
+    /// with the bundled HDL-64E S2.1 calibration whatever the capture carried; it now uses
+    /// the calibration block the unit streams in the capture when there is a whole one (as
+    /// `lidar info` and `lidar dump` do), and the bundled one only when there is none. The
+    /// summary names the calibration used.
     Odometry(odometry::OdometryArgs),
     /// The simulator: a synthetic building, a cart run and its sensors' recordings.
     Sim {
@@ -101,6 +110,17 @@ pub fn init_logging() {
     builder.init();
 }
 
+/// Loads the cart configuration at `path`: how every command reads a configuration file.
+///
+/// The error is the config crate's [`::config::ConfigErrors`] itself, not its text: every
+/// problem in the file, one per line, each starting `file:line: key` (what `truthcart config
+/// check` prints). `main` prints it after whatever context the caller adds (`.context("the
+/// demo's cart config")` where the file's role needs saying), so the lines stay intact.
+pub fn load_config(path: &Path) -> anyhow::Result<::config::Config> {
+    Ok(::config::Config::load(path)?)
+}
+
+/// Runs the parsed command line; the exit code is the command's.
 pub fn run(cli: Cli) -> anyhow::Result<ExitCode> {
     match cli.command {
         Command::Acquire(args) => acquire::run(args),

@@ -7,22 +7,23 @@ use std::process::ExitCode;
 
 use anyhow::Context;
 use clap::Args;
-use hal::velodyne::Calibration;
+use hal::pcap::VELODYNE_DATA_PORT;
 use serde::Serialize;
 
 use fusion::odometry::capture::odometry_from_pcap;
 use fusion::odometry::trajectory::write_tum;
 use fusion::odometry::OdometryConfig;
 
+use super::args::CaptureArgs;
+use super::lidar::{Capture, ModelArg};
+
 /// `truthcart odometry --pcap FILE --out traj.tum`
 #[derive(Debug, Args)]
 pub struct OdometryArgs {
-    /// The HDL-64E S2 capture (pcap or pcapng).
-    #[arg(long)]
-    pcap: PathBuf,
-    /// Calibration file (vendor db.xml or ROS YAML); default: the bundled HDL-64E S2.1 unit.
-    #[arg(long)]
-    calibration: Option<PathBuf>,
+    // The capture (an HDL-64E S2's, data packets on the Velodyne data port) and its
+    // calibration.
+    #[command(flatten)]
+    input: CaptureArgs,
     /// The trajectory to write (TUM: `t x y z qx qy qz qw`, host seconds, platform frame P
     /// in the odometry frame, which is P at the first scan).
     #[arg(long)]
@@ -41,6 +42,8 @@ pub struct OdometryArgs {
 #[derive(Debug, Serialize)]
 struct Summary {
     pcap: String,
+    /// The calibration that decoded the capture and where it came from.
+    calibration: String,
     packets: u64,
     malformed_packets: u64,
     scans: usize,
@@ -57,24 +60,23 @@ struct Summary {
 }
 
 pub fn run(args: OdometryArgs) -> anyhow::Result<ExitCode> {
-    let calibration = match &args.calibration {
-        Some(path) => {
-            Calibration::load(path).with_context(|| format!("calibration {}", path.display()))?
-        }
-        None => Calibration::builtin_hdl64e_s2(),
-    };
+    let pcap = &args.input.pcap;
+    // The capture odometry decodes HDL-64E S2 data packets on the data port only.
+    let capture = Capture::open(&args.input, ModelArg::Hdl64eS2, VELODYNE_DATA_PORT)?;
+    let calibration = format!("{} ({})", capture.calibration.source, capture.choice);
+    log::info!("calibration: {calibration}");
     let config = OdometryConfig {
         voxel_size_m: args.voxel_size,
         ..OdometryConfig::default()
     };
-    let result = odometry_from_pcap(&args.pcap, &calibration, config)
-        .with_context(|| format!("odometry on {}", args.pcap.display()))?;
+    let result = odometry_from_pcap(pcap, &capture.calibration, config)
+        .with_context(|| format!("odometry on {}", pcap.display()))?;
     let trajectory = result.trajectory();
     let out = File::create(&args.out).with_context(|| format!("{}", args.out.display()))?;
     let mut out = BufWriter::new(out);
     write_tum(
         &mut out,
-        &format!("truthcart odometry of {}", args.pcap.display()),
+        &format!("truthcart odometry of {}", pcap.display()),
         &trajectory,
     )
     .and_then(|_| out.flush())
@@ -90,7 +92,8 @@ pub fn run(args: OdometryArgs) -> anyhow::Result<ExitCode> {
         .sum();
     let odometry_s = result.odometry_time.as_secs_f64();
     let summary = Summary {
-        pcap: args.pcap.display().to_string(),
+        pcap: pcap.display().to_string(),
+        calibration,
         packets: result.packets,
         malformed_packets: result.malformed.total(),
         scans: result.scans.len(),
@@ -125,7 +128,7 @@ pub fn run(args: OdometryArgs) -> anyhow::Result<ExitCode> {
         println!(
             "{}: {} scans ({} skipped), {} degenerate ({} in x/y/yaw), {:.1} m in {:.1} s\n\
              odometry {:.2} s ({:.0} scans/s on one thread), decode {:.2} s\n\
-             sensor clock -> host: rate {:.9}, residual {:.1} us\nwrote {}",
+             sensor clock -> host: rate {:.9}, residual {:.1} us\ncalibration {}\nwrote {}",
             summary.pcap,
             summary.scans,
             summary.skipped_scans,
@@ -138,6 +141,7 @@ pub fn run(args: OdometryArgs) -> anyhow::Result<ExitCode> {
             summary.decode_s,
             summary.clock_rate,
             summary.clock_residual_us,
+            summary.calibration,
             args.out.display()
         );
     }

@@ -8,6 +8,8 @@ use acquire::replay::{ReplayOptions, ReplaySummary};
 use anyhow::Context;
 use clap::Args;
 
+use super::args::RuntimeDirArgs;
+
 /// `truthcart replay RUN_DIR --config FILE [--runtime-dir DIR] [--speed X] [--record]
 /// [--hold] [--wait-subscribers N] [--json]`
 #[derive(Debug, Args)]
@@ -18,9 +20,8 @@ pub struct ReplayArgs {
     /// camera is replaced by the run's frame store.
     #[arg(long)]
     pub config: PathBuf,
-    /// Directory of the daemon's control socket (`DIR/control.sock`), as for `acquire`.
-    #[arg(long)]
-    pub runtime_dir: Option<PathBuf>,
+    #[command(flatten)]
+    pub runtime: RuntimeDirArgs,
     /// Playback speed factor (1 = as recorded).
     #[arg(long, default_value_t = 1.0, allow_negative_numbers = true)]
     pub speed: f64,
@@ -41,11 +42,8 @@ pub struct ReplayArgs {
 
 /// Runs the replay; exit 1 when the recording of a `--record` replay failed.
 pub fn run(args: ReplayArgs) -> anyhow::Result<ExitCode> {
-    let config = ::config::Config::load(&args.config).map_err(|e| anyhow::anyhow!("{e}"))?;
-    let socket_path = contract::control::socket_path(
-        args.runtime_dir.as_deref(),
-        Some(&config.ipc.control_socket),
-    );
+    let config = super::load_config(&args.config)?;
+    let socket_path = args.runtime.socket_path(Some(&config));
     let json = args.json;
     let summary = acquire::replay::run(
         ReplayOptions {

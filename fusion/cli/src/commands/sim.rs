@@ -10,7 +10,7 @@ use clap::Subcommand;
 use hal::pcap::{PcapLidarSource, VELODYNE_DATA_PORT};
 use hal::record::RunDir;
 use hal::source::{stream_lidar, StreamConfig};
-use hal::velodyne::Calibration;
+use hal::velodyne::Model;
 
 /// `truthcart sim ...`
 #[derive(Debug, Subcommand)]
@@ -40,9 +40,13 @@ pub enum SimCommand {
         /// World file (default: the thesis hallway loop).
         #[arg(long)]
         world: Option<PathBuf>,
-        /// LIDAR calibration to simulate and stream (db.xml or ROS YAML; default: the bundled
-        /// HDL-64E S2.1 unit).
-        #[arg(long)]
+        /// The HDL-64E S2 calibration to simulate (vendor db.xml or ROS YAML), not one to
+        /// decode with.
+        ///
+        /// The LIDAR returns are made with its angles and offsets and lidar.pcap streams it
+        /// in its status bytes, as a real unit streams its own. Default: the bundled S2.1
+        /// unit (64e_s2.1-sztaki.yaml).
+        #[arg(long, value_name = "FILE")]
         calibration: Option<PathBuf>,
         /// Camera image size WIDTHxHEIGHT per sensor (the intrinsics are scaled to it, and
         /// run.toml records the scaled ones).
@@ -143,7 +147,7 @@ fn marker_range(
     config_path: Option<&std::path::Path>,
 ) -> anyhow::Result<ExitCode> {
     use crate::marker_range;
-    use fusion::markers::{Dictionary, MarkerDetector};
+    use fusion::markers::MarkerDetector;
     use std::io::Write;
 
     for &s in sizes {
@@ -160,10 +164,11 @@ fn marker_range(
         bail!("--id {id}: the 6x6_250 dictionary has ids 0..249");
     }
     let cart = match config_path {
-        Some(p) => config::Config::load(p).map_err(|e| anyhow::anyhow!("{e}"))?,
+        Some(p) => super::load_config(p)?,
         None => config::Config::default(),
     };
-    let mut detector = MarkerDetector::new(Dictionary::default())?;
+    // The simulator prints 6x6_250 markers (sim::aruco), the default dictionary.
+    let mut detector = MarkerDetector::new(config::ArucoDictionary::D6x6_250)?;
     let range_camera =
         marker_range::RangeCamera::new(&cart.camera, sensor, resolution.0, resolution.1);
     for &side in sizes {
@@ -241,25 +246,21 @@ pub fn run(cmd: SimCommand) -> anyhow::Result<ExitCode> {
                 Some(path) => World::load(path)?,
                 None => World::thesis_hallway(),
             };
-            let calibration = match &calibration {
-                Some(path) => Calibration::load(path)?,
-                None => Calibration::builtin_hdl64e_s2(),
-            };
+            // The file, else the bundled unit (nothing streams before the simulation).
+            let (calibration, _) = rig::calibration(Model::Hdl64eS2, calibration.as_deref(), None)?;
             let mut sim = SimRunConfig::with_seed(seed);
             sim.trajectory.loops = loops;
             sim.seconds = seconds;
             // The snapshot a recorder would write, with the camera on the simulator backend
             // (sim.toml says the whole run is simulated).
             let mut cart = match &config {
-                Some(p) => config::Config::load(p).map_err(|e| anyhow::anyhow!("{e}"))?,
+                Some(p) => super::load_config(p)?,
                 None => config::Config::default(),
             };
             rig::scale_camera(&mut cart.camera, resolution.0, resolution.1);
             cart.camera.backend = config::CameraBackend::Simulator;
             cart.lidar.expected_rpm = sim.lidar.rpm.round() as u32;
-            let snapshot = cart
-                .to_toml()
-                .map_err(|e| anyhow::anyhow!("config snapshot: {e}"))?;
+            let snapshot = cart.to_toml().context("config snapshot")?;
             let head =
                 (!lidar_only).then(|| rig::head_model(&cart.camera, resolution.0, resolution.1));
             let summary = write_run(&out, &world, &calibration, &sim, &snapshot, head.as_ref())
