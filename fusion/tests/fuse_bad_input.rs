@@ -218,7 +218,7 @@ fn snapshot(path: &Path) -> Snapshot {
 fn fuse(config: &Config, damage: Damage) -> Fused {
     let f = fixture();
     let dir = tempfile::tempdir().expect("a directory for the database");
-    let setup = setup_from_config(config, &f.run_dir).expect("setting the run up");
+    let setup = setup_from_config(config, &f.run_dir, None).expect("setting the run up");
     let survey = setup.survey.clone();
     let mut run = FusionRun::new(setup.fuse).expect("a fusion run");
     let mut db = RunDatabase::create(dir.path(), config, &survey).expect("creating the database");

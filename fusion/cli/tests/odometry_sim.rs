@@ -79,6 +79,13 @@ fn odometry_on_corridors_and_a_turn_drifts_less_than_one_percent() {
     assert_eq!(summary["scans"], 600, "{summary}");
     assert_eq!(summary["malformed_packets"], 0, "{summary}");
     assert!(summary["degenerate_scans"].is_u64(), "{summary}");
+    // No --calibration: the block the simulated unit streams (the bundled one's values).
+    assert!(
+        summary["calibration"]
+            .as_str()
+            .is_some_and(|c| c.contains("streamed by the unit")),
+        "{summary}"
+    );
 
     let estimate = read_tum(&tum).expect("odometry TUM");
     let truth = read_tum(root.join("truth/platform.tum")).expect("truth TUM");
@@ -142,4 +149,31 @@ fn odometry_deskewing_with_per_point_times_beats_taking_the_points_as_measured()
     assert!(with.scans.iter().skip(1).all(|s| s
         .registration
         .is_some_and(|r| r.degeneracy.eigenvalues[5] > 0.0)));
+}
+
+/// `fuse --run` reads the run's capture before decoding it, so it follows the calibration
+/// rule of every capture reader: with no lidar.calibration in run.toml, the block the unit
+/// streamed.
+#[test]
+fn fusion_over_the_run_decodes_with_the_units_streamed_calibration() {
+    let root = run_dir();
+    let dir = tempfile::tempdir().expect("tempdir");
+    let out = run_ok(
+        truthcart()
+            .env("RUST_LOG", "info")
+            .args(["fuse", "--json", "--force", "--run"])
+            .arg(root)
+            .arg("--graph")
+            .arg(dir.path().join("fusion.graph")),
+    );
+    let stderr = String::from_utf8_lossy(&out.stderr);
+    assert!(
+        stderr.contains("LIDAR calibration: unit status calibration block (streamed by the unit)"),
+        "{stderr}"
+    );
+    let summary: serde_json::Value = serde_json::from_slice(&out.stdout).expect("JSON summary");
+    assert!(
+        summary["poses"].as_u64().is_some_and(|n| n > 500),
+        "{summary}"
+    );
 }

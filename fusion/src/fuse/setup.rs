@@ -43,7 +43,16 @@ pub struct Setup {
 
 /// Builds the run's setup from `cfg`. Relative paths in it (calibration, landmarks) are
 /// taken from `base` (the config file's directory).
-pub fn setup_from_config(cfg: &Config, base: &Path) -> Result<Setup, SetupError> {
+///
+/// The LIDAR calibration follows the one rule of `rig::calibration`: `lidar.calibration`,
+/// else `streamed`, the block the unit streamed in the capture's status bytes (known only
+/// when the capture is at hand before decoding starts: fusion over a recorded run; live
+/// fusion decodes from the first packet and passes `None`), else the bundled default.
+pub fn setup_from_config(
+    cfg: &Config,
+    base: &Path,
+    streamed: Option<Calibration>,
+) -> Result<Setup, SetupError> {
     let resolve = |p: &Path| {
         if p.is_absolute() {
             p.to_owned()
@@ -51,16 +60,14 @@ pub fn setup_from_config(cfg: &Config, base: &Path) -> Result<Setup, SetupError>
             base.join(p)
         }
     };
-    let calibration = match &cfg.lidar.calibration {
-        Some(p) => {
-            let path = resolve(p);
-            Calibration::load(&path).map_err(|source| SetupError::Calibration { path, source })?
-        }
-        None => {
-            log::info!("no lidar.calibration: using the built-in HDL-64E S2 calibration");
-            Calibration::builtin_hdl64e_s2()
-        }
-    };
+    let (calibration, choice) =
+        rig::configured_calibration(&cfg.lidar, base, streamed).map_err(|e| {
+            SetupError::Calibration {
+                path: e.path,
+                source: e.source,
+            }
+        })?;
+    log::info!("LIDAR calibration: {} ({choice})", calibration.source);
     let f = &cfg.fusion;
     let odometry = OdometryConfig {
         deskew: f.odometry_deskew,
@@ -159,4 +166,35 @@ pub fn setup_from_config(cfg: &Config, base: &Path) -> Result<Setup, SetupError>
         },
         survey,
     })
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use hal::velodyne::calibration::CalibrationSource;
+
+    #[test]
+    fn the_lidar_calibration_is_the_file_else_the_streamed_block_else_the_bundled_one() {
+        let cfg = Config::default();
+        let base = Path::new(".");
+        let bundled = setup_from_config(&cfg, base, None).expect("setup");
+        assert_eq!(
+            bundled.fuse.calibration.source,
+            Calibration::builtin_hdl64e_s2().source
+        );
+        let mut streamed = Calibration::builtin_hdl64e_s2();
+        streamed.source = CalibrationSource::StatusBlock;
+        let setup = setup_from_config(&cfg, base, Some(streamed.clone())).expect("setup");
+        assert_eq!(
+            setup.fuse.calibration.source,
+            CalibrationSource::StatusBlock
+        );
+        // A named file wins (and must be there), relative to the config's directory.
+        let mut named = cfg.clone();
+        named.lidar.calibration = Some(PathBuf::from("cal/unit.yaml"));
+        let err = setup_from_config(&named, Path::new("/etc/cart"), Some(streamed))
+            .err()
+            .expect("no such file");
+        assert!(err.to_string().contains("/etc/cart/cal/unit.yaml"), "{err}");
+    }
 }

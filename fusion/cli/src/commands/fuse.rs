@@ -17,6 +17,7 @@ use fusion::fuse::offline::feed_run_dir;
 use fusion::fuse::setup::setup_from_config;
 use fusion::fuse::store::RunDatabase;
 use fusion::fuse::{FusionRun, FLUSH_INTERVAL};
+use hal::pcap::{PcapFile, VELODYNE_DATA_PORT};
 use hal::record::RunDir;
 
 /// "passes: markers" histogram, e.g. `3 passes: 24 markers` (one keyframe per pass).
@@ -112,7 +113,24 @@ pub fn run(args: FuseArgs) -> anyhow::Result<ExitCode> {
             Some(std::fs::canonicalize(s).with_context(|| format!("{}", s.display()))?);
     }
     let base = config_path.parent().unwrap_or(Path::new(".")).to_owned();
-    let setup = setup_from_config(&cfg, &base)?;
+    // Over a recorded run the capture is at hand before decoding starts: without
+    // lidar.calibration, the block the unit streamed in it decodes it (rig::calibration's
+    // rule, as for every capture reader). Live fusion decodes from the first packet, before a
+    // status cycle is complete.
+    let streamed = match &args.run {
+        Some(run) if cfg.lidar.calibration.is_none() => {
+            let pcap = RunDir::new(run).lidar_pcap();
+            if pcap.is_file() {
+                // The port fusion::fuse::offline reads the run's capture on.
+                let file = PcapFile::open(&pcap)?;
+                super::lidar::streamed_calibration(&file, VELODYNE_DATA_PORT)?
+            } else {
+                None
+            }
+        }
+        _ => None,
+    };
+    let setup = setup_from_config(&cfg, &base, streamed)?;
     let survey = setup.survey.clone();
     let mut fusion = FusionRun::new(setup.fuse)?;
     let t0 = Instant::now();

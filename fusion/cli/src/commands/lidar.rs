@@ -273,8 +273,13 @@ fn detect_model(file: &PcapFile, port: u16) -> anyhow::Result<Model> {
     )
 }
 
-/// The calibration block the stream's status bytes carry, if a whole one is there.
-fn streamed_calibration(file: &PcapFile, port: u16) -> anyhow::Result<Option<Calibration>> {
+/// The calibration block the stream's status bytes carry, if a whole one is there. Every
+/// command that reads a capture gets its streamed block here (through [`Capture::open`], and
+/// `fuse --run`).
+pub(crate) fn streamed_calibration(
+    file: &PcapFile,
+    port: u16,
+) -> anyhow::Result<Option<Calibration>> {
     let mut assembler = StatusCycleAssembler::new();
     for datagram in file.datagrams(Some(port))? {
         if let Ok(packet) = Packet::new_checked(datagram.payload) {
