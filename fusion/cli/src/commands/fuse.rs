@@ -10,12 +10,15 @@ use anyhow::Context;
 use clap::Args;
 use serde::Serialize;
 
+use super::args::RuntimeDirArgs;
 use crate::truth::{compare, write_truth_tum, TruthReport};
 use fusion::fuse::live::run_live;
 use fusion::fuse::offline::feed_run_dir;
 use fusion::fuse::setup::setup_from_config;
 use fusion::fuse::store::RunDatabase;
 use fusion::fuse::{FusionRun, FLUSH_INTERVAL};
+use hal::pcap::{PcapFile, VELODYNE_DATA_PORT};
+use hal::record::RunDir;
 
 /// "passes: markers" histogram, e.g. `3 passes: 24 markers` (one keyframe per pass).
 fn keyframes_per_marker(fusion: &FusionRun) -> String {
@@ -52,9 +55,9 @@ pub struct FuseArgs {
     /// fusion.graph in the run directory.
     #[arg(long)]
     graph: Option<PathBuf>,
-    /// Directory of the daemon's control socket (default: from ipc.control_socket).
-    #[arg(long)]
-    runtime_dir: Option<PathBuf>,
+    // Live fusion only: where the daemon's control socket is.
+    #[command(flatten)]
+    runtime: RuntimeDirArgs,
     /// Create this file once subscribed (for scripts that must not start streaming before).
     #[arg(long)]
     ready_file: Option<PathBuf>,
@@ -101,22 +104,39 @@ pub fn run(args: FuseArgs) -> anyhow::Result<ExitCode> {
     let stop = super::termination::termination_flag().context("signal handling")?;
     let config_path = match (&args.config, &args.run) {
         (Some(c), _) => c.clone(),
-        (None, Some(run)) => run.join("run.toml"),
+        (None, Some(run)) => RunDir::new(run).run_toml(),
         (None, None) => anyhow::bail!("live fusion needs --config FILE (the daemon's)"),
     };
-    let mut cfg = config::Config::load(&config_path).map_err(|e| anyhow::anyhow!("{e}"))?;
+    let mut cfg = super::load_config(&config_path)?;
     if let Some(s) = &args.survey {
         cfg.markers.landmarks =
             Some(std::fs::canonicalize(s).with_context(|| format!("{}", s.display()))?);
     }
     let base = config_path.parent().unwrap_or(Path::new(".")).to_owned();
-    let setup = setup_from_config(&cfg, &base)?;
+    // Over a recorded run the capture is at hand before decoding starts: without
+    // lidar.calibration, the block the unit streamed in it decodes it (rig::calibration's
+    // rule, as for every capture reader). Live fusion decodes from the first packet, before a
+    // status cycle is complete.
+    let streamed = match &args.run {
+        Some(run) if cfg.lidar.calibration.is_none() => {
+            let pcap = RunDir::new(run).lidar_pcap();
+            if pcap.is_file() {
+                // The port fusion::fuse::offline reads the run's capture on.
+                let file = PcapFile::open(&pcap)?;
+                super::lidar::streamed_calibration(&file, VELODYNE_DATA_PORT)?
+            } else {
+                None
+            }
+        }
+        _ => None,
+    };
+    let setup = setup_from_config(&cfg, &base, streamed)?;
     let survey = setup.survey.clone();
     let mut fusion = FusionRun::new(setup.fuse)?;
     let t0 = Instant::now();
     let (run_dir, database, database_s, datagrams, frames, dropped) = match &args.run {
         Some(run_dir) => {
-            let db_path = run_dir.join(fusion::database::FILE_NAME);
+            let db_path = RunDir::new(run_dir).database();
             if args.force && db_path.exists() {
                 for ext in ["", "-wal", "-shm"] {
                     let _ = std::fs::remove_file(format!("{}{ext}", db_path.display()));
@@ -149,10 +169,7 @@ pub fn run(args: FuseArgs) -> anyhow::Result<ExitCode> {
             )
         }
         None => {
-            let socket = contract::control::socket_path(
-                args.runtime_dir.as_deref(),
-                Some(&cfg.ipc.control_socket),
-            );
+            let socket = args.runtime.socket_path(Some(&cfg));
             let report = run_live(
                 &cfg,
                 &socket,
@@ -165,7 +182,7 @@ pub fn run(args: FuseArgs) -> anyhow::Result<ExitCode> {
             let database = report
                 .run_dir
                 .as_ref()
-                .map(|d| d.join(fusion::database::FILE_NAME).display().to_string())
+                .map(|d| RunDir::new(d).database().display().to_string())
                 .unwrap_or_default();
             (
                 report.run_dir.clone(),
@@ -186,7 +203,7 @@ pub fn run(args: FuseArgs) -> anyhow::Result<ExitCode> {
     let truth = match (&args.truth, &run_dir) {
         (Some(dir), Some(run_dir)) => {
             let truth = hal::record::TruthDir::new(dir);
-            let tum = hal::record::RunDir::new(run_dir).truth_platform_tum();
+            let tum = RunDir::new(run_dir).truth_platform_tum();
             write_truth_tum(&fusion, &truth, &tum, cfg.fusion.platform_height_m)?;
             Some(compare(&fusion, &truth)?)
         }
@@ -196,7 +213,7 @@ pub fn run(args: FuseArgs) -> anyhow::Result<ExitCode> {
         let graph_path = args
             .graph
             .clone()
-            .unwrap_or_else(|| run_dir.join("fusion.graph"));
+            .unwrap_or_else(|| RunDir::new(run_dir).graph());
         write_graph(&fusion, &graph_path)?;
     }
     let t = fusion.times;
