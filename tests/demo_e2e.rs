@@ -109,7 +109,7 @@ fn one_simulated_loop_through_acquisition_and_fusion_is_geo_tagged_and_exported(
     assert_eq!(summary["subscriber_dropped_frames"].as_u64(), Some(0));
     let pcap = hal::pcap::PcapFile::open(out.join("sim/lidar.pcap")).expect("sim pcap");
     let sent = pcap
-        .datagrams(Some(hal::pcap::VELODYNE_DATA_PORT))
+        .datagrams(Some(hal::velodyne::DATA_PORT))
         .expect("datagrams")
         .count() as u64;
     assert_eq!(

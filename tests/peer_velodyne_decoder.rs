@@ -11,10 +11,10 @@ use std::collections::HashMap;
 use std::path::Path;
 use std::process::Command;
 
-use hal::pcap::{PcapFile, VELODYNE_DATA_PORT};
+use hal::pcap::PcapFile;
 use hal::velodyne::decode::PointDecoder;
 use hal::velodyne::status::StatusCycleAssembler;
-use hal::velodyne::{Calibration, Model, Packet};
+use hal::velodyne::{Calibration, Model, Packet, DATA_PORT};
 use truthcart_tests::{bundled_data, peer_velodyne_points, run_ok, truthcart_bin};
 
 /// (packet index, ring, firing time after the packet stamp in 10 ns steps): unique per return.
@@ -37,7 +37,7 @@ fn ours(pcap: &Path, model: Model, calibration: &Calibration) -> HashMap<Key, Pe
     let mut points = Vec::new();
     let mut out = HashMap::new();
     for (index, datagram) in file
-        .datagrams(Some(VELODYNE_DATA_PORT))
+        .datagrams(Some(DATA_PORT))
         .expect("datagrams")
         .enumerate()
     {
@@ -137,7 +137,7 @@ fn hdl64e_s2_streamed_calibration_reads_the_same_for_both() {
     let file = PcapFile::open(&pcap).expect("pcap");
     let mut assembler = StatusCycleAssembler::new();
     let block = file
-        .datagrams(Some(VELODYNE_DATA_PORT))
+        .datagrams(Some(DATA_PORT))
         .expect("datagrams")
         .filter_map(|d| {
             let p = Packet::new_checked(d.payload).ok()?;

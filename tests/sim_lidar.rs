@@ -136,7 +136,8 @@ fn velodyne_decoder_recovers_the_simulated_geometry() {
 /// of the run's pcap, byte for byte and in order, paced (at 2x) like the recording.
 #[test]
 fn sim_stream_sends_every_packet_of_the_run_in_order() {
-    use hal::pcap::{PcapFile, VELODYNE_DATA_PORT};
+    use hal::pcap::PcapFile;
+    use hal::velodyne::DATA_PORT;
     use std::net::UdpSocket;
     use std::time::Duration;
 
@@ -149,7 +150,7 @@ fn sim_stream_sends_every_packet_of_the_run_in_order() {
     );
     let pcap = PcapFile::open(RunDir::new(&run_dir).lidar_pcap()).expect("pcap");
     let expected: Vec<Vec<u8>> = pcap
-        .datagrams(Some(VELODYNE_DATA_PORT))
+        .datagrams(Some(DATA_PORT))
         .expect("datagrams")
         .map(|d| d.payload.to_vec())
         .collect();

@@ -24,14 +24,13 @@ use std::time::{Duration, Instant};
 
 use config::camera::ReplayAnchor;
 use config::{CameraBackend, Config};
-use hal::pcap::{
-    PcapFile, PcapLidarSource, PcapReadError, VELODYNE_DATA_PORT, VELODYNE_POSITION_PORT,
-};
+use hal::pcap::{PcapFile, PcapLidarSource, PcapReadError};
 use hal::record::frame_store::{FrameStore, FrameStoreError};
 use hal::record::RunDir;
 use hal::source::{
     stream_lidar, LidarPacketMeta, LidarSource, StreamConfig, StreamError, StreamStats,
 };
+use hal::velodyne::{DATA_PORT, POSITION_PORT};
 use nix::sys::signal::{SigSet, Signal};
 use serde::Serialize;
 
@@ -245,13 +244,13 @@ impl RecordedRun {
 /// `None`: no data datagram at all. The camera replay's LIDAR anchor uses the same rule, so
 /// it starts from the datagram the replay sends first.
 pub fn lidar_data_port(file: &PcapFile) -> Result<Option<u16>, PcapReadError> {
-    if file.datagrams(Some(VELODYNE_DATA_PORT))?.next().is_some() {
-        return Ok(Some(VELODYNE_DATA_PORT));
+    if file.datagrams(Some(DATA_PORT))?.next().is_some() {
+        return Ok(Some(DATA_PORT));
     }
     Ok(file
         .datagrams(None)?
         .map(|d| d.dst.port())
-        .find(|&port| port != VELODYNE_POSITION_PORT))
+        .find(|&port| port != POSITION_PORT))
 }
 
 /// The configuration the replay's daemon runs: `config` with the camera replaying `run`'s

@@ -21,11 +21,11 @@ use std::time::Instant;
 use fusion::odometry::replay::MIN_SCAN_POINTS;
 use fusion::odometry::trajectory::{write_tum, StampedPose};
 use fusion::odometry::{points_from_scan, scan_end_us, Odometry, OdometryConfig, TimedPoint};
-use hal::pcap::{PcapFile, VELODYNE_DATA_PORT};
+use hal::pcap::PcapFile;
 use hal::velodyne::packet::Packet;
 use hal::velodyne::{
     Calibration, Model, ScanAssembler, ScanConfig, SensorClockUnwrapper, BLOCKS_PER_PACKET,
-    RETURNS_PER_BLOCK,
+    DATA_PORT, RETURNS_PER_BLOCK,
 };
 
 const MAGIC: &[u8; 8] = b"TCSCANS1";
@@ -57,7 +57,7 @@ fn export(pcap: &Path, out: &Path, calibration: &Calibration) -> anyhow::Result<
             scans.push((scan_end_us(&scan), points_from_scan(&scan)));
         }
     };
-    for d in file.datagrams(Some(VELODYNE_DATA_PORT))? {
+    for d in file.datagrams(Some(DATA_PORT))? {
         if let Ok(scan) = assembler.push_bytes(d.payload) {
             let s = clock.unwrap_us(Packet::new_unchecked(d.payload).timestamp_us()) as f64;
             pairs.push((s + last_firing_us, d.t_ns as f64 * 1e-9));

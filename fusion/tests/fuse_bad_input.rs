@@ -25,10 +25,10 @@ use fusion::fuse::setup::setup_from_config;
 use fusion::fuse::store::RunDatabase;
 use fusion::fuse::{FusionRun, Tag};
 use hal::ladybug::SENSORS;
-use hal::pcap::{PcapFile, VELODYNE_DATA_PORT};
+use hal::pcap::PcapFile;
 use hal::record::frame_store::FrameStore;
 use hal::record::RunDir;
-use hal::velodyne::Calibration;
+use hal::velodyne::{Calibration, DATA_PORT};
 use sim::{write_run, SimRunConfig, World};
 
 /// Simulated seconds: long enough for a few markers to pass s1 and for a problem in the
@@ -88,7 +88,7 @@ fn fixture() -> &'static Fixture {
         config.noise.pnp_range_sigma_m = 0.01;
         let pcap = PcapFile::open(dir.lidar_pcap()).expect("the simulated lidar.pcap");
         let first_datagram = pcap
-            .datagrams(Some(VELODYNE_DATA_PORT))
+            .datagrams(Some(DATA_PORT))
             .expect("reading lidar.pcap")
             .next()
             .map(|g| g.t_ns);
@@ -225,7 +225,7 @@ fn fuse(config: &Config, damage: Damage) -> Fused {
 
     let pcap = PcapFile::open(f.run_dir.join("lidar.pcap")).expect("lidar.pcap");
     let mut datagrams = pcap
-        .datagrams(Some(VELODYNE_DATA_PORT))
+        .datagrams(Some(DATA_PORT))
         .expect("reading lidar.pcap")
         .peekable();
     let store = FrameStore::open(&f.run_dir.join("camera")).expect("the frame store");

@@ -6,10 +6,10 @@
 
 use std::time::Instant;
 
-use hal::pcap::{PcapFile, VELODYNE_DATA_PORT};
+use hal::pcap::PcapFile;
 use hal::velodyne::decode::PointDecoder;
 use hal::velodyne::scan::{ScanAssembler, ScanConfig};
-use hal::velodyne::{Calibration, Model};
+use hal::velodyne::{Calibration, Model, DATA_PORT};
 
 fn main() -> Result<(), Box<dyn std::error::Error>> {
     let args: Vec<String> = std::env::args().collect();
@@ -20,7 +20,7 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
     let calibration = Calibration::load(&args[2])?;
     let file = PcapFile::open(&args[1])?;
     let packets: Vec<Vec<u8>> = file
-        .datagrams(Some(VELODYNE_DATA_PORT))?
+        .datagrams(Some(DATA_PORT))?
         .map(|d| d.payload.to_vec())
         .collect();
 

@@ -14,9 +14,10 @@ use std::sync::Arc;
 use std::time::{Duration, Instant};
 
 use config::camera::ReplayAnchor;
-use hal::pcap::{PcapFile, VELODYNE_DATA_PORT};
+use hal::pcap::PcapFile;
 use hal::record::frame_store::FrameStoreSource;
 use hal::source::{CameraFrameMeta, CameraSource, PacedCamera, StreamClock};
+use hal::velodyne::DATA_PORT;
 
 use super::FrameSource;
 use crate::lidar::LidarStats;
@@ -89,7 +90,7 @@ fn first_lidar_ns(pcap: &Path) -> Result<u64, String> {
     // The port a replay sends (a run recorded on another port than 2368 holds that port).
     let port = crate::replay::lidar_data_port(&file)
         .map_err(|e| format!("replay anchor: {e}"))?
-        .unwrap_or(VELODYNE_DATA_PORT);
+        .unwrap_or(DATA_PORT);
     let mut datagrams = file
         .datagrams(Some(port))
         .map_err(|e| format!("replay anchor: {e}"))?;

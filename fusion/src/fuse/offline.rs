@@ -4,8 +4,9 @@
 
 use std::path::Path;
 
-use hal::pcap::{PcapFile, PcapReadError, VELODYNE_DATA_PORT};
+use hal::pcap::{PcapFile, PcapReadError};
 use hal::record::frame_store::{FrameStore, FrameStoreError};
+use hal::velodyne::DATA_PORT;
 
 use super::run::{FuseError, FusionRun};
 
@@ -46,7 +47,7 @@ pub fn feed_run_dir(
         .then(|| FrameStore::open(&store_dir))
         .transpose()?;
     let mut datagrams = match &pcap {
-        Some(p) => Some(p.datagrams(Some(VELODYNE_DATA_PORT))?.peekable()),
+        Some(p) => Some(p.datagrams(Some(DATA_PORT))?.peekable()),
         None => None,
     };
     let mut stats = OfflineStats::default();

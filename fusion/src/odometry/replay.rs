@@ -10,11 +10,11 @@
 use std::path::{Path, PathBuf};
 use std::time::{Duration, Instant};
 
-use hal::pcap::{PcapFile, PcapReadError, VELODYNE_DATA_PORT};
+use hal::pcap::{PcapFile, PcapReadError};
 use hal::velodyne::packet::{MalformedCounts, Packet};
 use hal::velodyne::{
     Calibration, CalibrationError, Model, ScanAssembler, ScanConfig, SensorClockUnwrapper,
-    BLOCKS_PER_PACKET, RETURNS_PER_BLOCK,
+    BLOCKS_PER_PACKET, DATA_PORT, RETURNS_PER_BLOCK,
 };
 use thiserror::Error;
 
@@ -209,7 +209,7 @@ pub fn odometry_from_pcap(
         assembler.recycle(scan.points);
     };
     let t_start = Instant::now();
-    let mut datagrams = file.datagrams(Some(VELODYNE_DATA_PORT))?;
+    let mut datagrams = file.datagrams(Some(DATA_PORT))?;
     for datagram in datagrams.by_ref() {
         out.packets += 1;
         match assembler.push_bytes(datagram.payload) {

@@ -8,7 +8,7 @@ use hal::pcap::CaptureReader;
 use libfuzzer_sys::fuzz_target;
 
 fuzz_target!(|data: &[u8]| {
-    for port in [None, Some(2368)] {
+    for port in [None, Some(hal::velodyne::DATA_PORT)] {
         let Ok(mut reader) = CaptureReader::new(data, Path::new("fuzz.pcap"), port) else {
             return;
         };

@@ -23,8 +23,3 @@ pub use reader::{
 };
 pub use source::PcapLidarSource;
 pub use writer::{PcapWriteError, PcapWriter, PcapWriterOptions, TimestampResolution};
-
-/// UDP port a Velodyne sends its data packets to.
-pub const VELODYNE_DATA_PORT: u16 = 2368;
-/// UDP port a Velodyne sends its position (GPS/IMU) packets to.
-pub const VELODYNE_POSITION_PORT: u16 = 8308;

@@ -80,7 +80,7 @@ impl LidarSource for PcapLidarSource {
 mod tests {
     use super::*;
     use crate::pcap::writer::{PcapWriter, PcapWriterOptions};
-    use crate::pcap::VELODYNE_DATA_PORT;
+    use crate::velodyne::DATA_PORT;
     use std::net::{Ipv4Addr, SocketAddrV4};
     use std::path::PathBuf;
 
@@ -90,9 +90,9 @@ mod tests {
 
     #[test]
     fn replays_the_real_capture_data_stream() {
-        let mut source = PcapLidarSource::open(real_capture(), Some(VELODYNE_DATA_PORT)).unwrap();
+        let mut source = PcapLidarSource::open(real_capture(), Some(DATA_PORT)).unwrap();
         let file = PcapFile::open(real_capture()).unwrap();
-        let reference = file.datagrams(Some(VELODYNE_DATA_PORT)).unwrap();
+        let reference = file.datagrams(Some(DATA_PORT)).unwrap();
         let mut buf = [0u8; 1500];
         let mut n = 0;
         for expected in reference {
@@ -107,7 +107,7 @@ mod tests {
                     2368
                 )))
             );
-            assert_eq!(meta.dst_port, VELODYNE_DATA_PORT);
+            assert_eq!(meta.dst_port, DATA_PORT);
             n += 1;
         }
         assert_eq!(n, 84);

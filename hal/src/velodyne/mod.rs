@@ -1,6 +1,9 @@
 //! Velodyne HDL-64E S2 (and HDL-32E) sensors.
 //!
-//! - [`packet`]: the 1206-byte data packet (zero-copy [`Packet`] view, owned [`Repr`]).
+//! - [`packet`]: the 1206-byte data packet (zero-copy [`Packet`] view, owned [`Repr`]), sent
+//!   to UDP port [`DATA_PORT`].
+//! - [`position`]: the 512-byte position packet (sensor clock, IMU, the GPS's NMEA sentence),
+//!   sent to UDP port [`POSITION_PORT`].
 //! - [`model`]: the supported models and their firing timing.
 //! - [`calibration`]: per-laser calibration from db.xml, ROS YAML or the unit itself.
 //! - [`status`]: the HDL-64E status-byte cycle and the calibration block it carries.
@@ -40,8 +43,9 @@ pub use decode::{DecoderOptions, Point, PointDecoder};
 pub use model::Model;
 pub use packet::{
     Bank, Block, BlockRepr, MalformedCounts, MalformedKind, Packet, PacketError, Repr, ReturnRepr,
-    BLOCKS_PER_PACKET, PAYLOAD_LEN, RETURNS_PER_BLOCK,
+    BLOCKS_PER_PACKET, DATA_PORT, PAYLOAD_LEN, RETURNS_PER_BLOCK,
 };
+pub use position::POSITION_PORT;
 pub use scan::{decode_scans, Gap, Scan, ScanAssembler, ScanConfig, SensorClockUnwrapper};
 pub use status::{
     CalibrationBlock, CalibrationBlockMeta, StatusCycleAssembler, StatusCycleEncoder, StatusError,

@@ -11,6 +11,9 @@
 
 use thiserror::Error;
 
+/// UDP port a Velodyne sends its data packets to (the position packets' is
+/// [`POSITION_PORT`](super::position::POSITION_PORT)).
+pub const DATA_PORT: u16 = 2368;
 /// Length of a data packet's UDP payload in bytes.
 pub const PAYLOAD_LEN: usize = 1206;
 /// Firing blocks in one data packet.

@@ -34,7 +34,8 @@ type Field = std::ops::Range<usize>;
 pub const POSITION_PACKET_LEN: usize = 512;
 /// Length of the NMEA sentence field.
 pub const NMEA_FIELD_LEN: usize = 72;
-/// UDP port a Velodyne sends position packets to.
+/// UDP port a Velodyne sends position packets to (the data packets' is
+/// [`DATA_PORT`](super::packet::DATA_PORT)).
 pub const POSITION_PORT: u16 = 8308;
 
 mod field {
@@ -748,7 +749,8 @@ impl fmt::Display for Gprmc {
 #[cfg(test)]
 mod tests {
     use super::*;
-    use crate::pcap::{PcapFile, VELODYNE_DATA_PORT};
+    use crate::pcap::PcapFile;
+    use crate::velodyne::DATA_PORT;
     use std::path::PathBuf;
 
     fn real_capture() -> PathBuf {
@@ -962,7 +964,7 @@ mod tests {
         let file = PcapFile::open(real_capture()).unwrap();
         // Every data packet's clock (bytes 1200..1204), in capture order.
         let data_clock: Vec<(u64, u32)> = file
-            .datagrams(Some(VELODYNE_DATA_PORT))
+            .datagrams(Some(DATA_PORT))
             .unwrap()
             .map(|d| {
                 let b = &d.payload[1200..1204];

@@ -12,8 +12,8 @@ use std::convert::Infallible;
 use super::calibration::Calibration;
 use super::model::Model;
 use super::packet::{
-    Bank, BlockRepr, Repr, ReturnRepr, AZIMUTH_UNITS_PER_REV, MICROS_PER_HOUR, PAYLOAD_LEN,
-    RETURNS_PER_BLOCK,
+    Bank, BlockRepr, Repr, ReturnRepr, AZIMUTH_UNITS_PER_REV, DATA_PORT, MICROS_PER_HOUR,
+    PAYLOAD_LEN, RETURNS_PER_BLOCK,
 };
 use super::status::{
     CalibrationBlock, CalibrationBlockMeta, StatusCycleEncoder, StatusError, UnitStatus,
@@ -256,7 +256,7 @@ impl LidarSource for TestPattern {
             len: bytes.len(),
             t_host_ns: (self.packet_time_us(index) * 1e3) as u64,
             source: None,
-            dst_port: 2368,
+            dst_port: DATA_PORT,
         }))
     }
 }

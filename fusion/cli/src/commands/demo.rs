@@ -416,7 +416,7 @@ fn spinner(msg: &str) -> ProgressBar {
 
 fn count_packets(pcap: &Path) -> anyhow::Result<u64> {
     let file = hal::pcap::PcapFile::open(pcap)?;
-    Ok(file.datagrams(Some(hal::pcap::VELODYNE_DATA_PORT))?.count() as u64)
+    Ok(file.datagrams(Some(hal::velodyne::DATA_PORT))?.count() as u64)
 }
 
 /// The simulated run's own configuration (its sensors' intrinsics at the rendered size),

@@ -7,16 +7,14 @@ use std::process::ExitCode;
 
 use anyhow::{bail, Context};
 use clap::{Subcommand, ValueEnum};
-use hal::pcap::{
-    PcapFile, PcapStats, PcapWriter, PcapWriterOptions, VELODYNE_DATA_PORT, VELODYNE_POSITION_PORT,
-};
+use hal::pcap::{PcapFile, PcapStats, PcapWriter, PcapWriterOptions};
 use hal::velodyne::calibration::CalibrationDifference;
 use hal::velodyne::packet::{MalformedCounts, Packet};
 use hal::velodyne::position::{FixStatus, PositionPacket};
 use hal::velodyne::scan::{Scan, ScanAssembler, ScanConfig};
 use hal::velodyne::status::StatusCycleAssembler;
 use hal::velodyne::test_pattern::{TestPattern, TestPatternConfig};
-use hal::velodyne::{Bank, Calibration, Model};
+use hal::velodyne::{Bank, Calibration, Model, DATA_PORT, POSITION_PORT};
 use serde::Serialize;
 
 /// `truthcart lidar ...`
@@ -81,7 +79,7 @@ pub struct CaptureArgs {
     #[arg(long, value_enum, default_value_t = ModelArg::Auto)]
     model: ModelArg,
     /// UDP destination port of the data packets.
-    #[arg(long, default_value_t = VELODYNE_DATA_PORT)]
+    #[arg(long, default_value_t = DATA_PORT)]
     port: u16,
     /// Scan boundary in the sensor's azimuth (clockwise from forward), degrees.
     #[arg(long, default_value_t = 0.0)]
@@ -316,7 +314,7 @@ struct PositionSummary {
 
 fn position_summary(file: &PcapFile) -> anyhow::Result<PositionSummary> {
     let mut summary = PositionSummary::default();
-    for datagram in file.datagrams(Some(VELODYNE_POSITION_PORT))? {
+    for datagram in file.datagrams(Some(POSITION_PORT))? {
         let Ok(packet) = PositionPacket::new_checked(datagram.payload) else {
             summary.malformed += 1;
             continue;
@@ -486,7 +484,7 @@ fn info(args: &CaptureArgs, json: bool) -> anyhow::Result<ExitCode> {
     let p = &r.position;
     if p.packets + p.malformed > 0 {
         println!(
-            "position     {} packets on port {VELODYNE_POSITION_PORT} ({} malformed), {} NMEA $GPRMC sentences ({} with a fix, {} unreadable){}",
+            "position     {} packets on port {POSITION_PORT} ({} malformed), {} NMEA $GPRMC sentences ({} with a fix, {} unreadable){}",
             p.packets,
             p.malformed,
             p.nmea_sentences,

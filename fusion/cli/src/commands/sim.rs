@@ -7,10 +7,10 @@ use std::process::ExitCode;
 use ::sim::{write_run, SimRunConfig, World};
 use anyhow::{bail, Context};
 use clap::Subcommand;
-use hal::pcap::{PcapLidarSource, VELODYNE_DATA_PORT};
+use hal::pcap::PcapLidarSource;
 use hal::record::RunDir;
 use hal::source::{stream_lidar, StreamConfig};
-use hal::velodyne::Calibration;
+use hal::velodyne::{Calibration, DATA_PORT};
 
 /// `truthcart sim ...`
 #[derive(Debug, Subcommand)]
@@ -314,7 +314,7 @@ pub fn run(cmd: SimCommand) -> anyhow::Result<ExitCode> {
             } else {
                 input.clone()
             };
-            let mut source = PcapLidarSource::open(&pcap, Some(VELODYNE_DATA_PORT))
+            let mut source = PcapLidarSource::open(&pcap, Some(DATA_PORT))
                 .with_context(|| format!("opening {}", pcap.display()))?;
             let stats = stream_lidar(
                 &mut source,

@@ -175,13 +175,13 @@ mod tests {
     };
     use crate::pcap::reader::PcapStats;
     use crate::pcap::writer::TimestampResolution;
-    use crate::pcap::{VELODYNE_DATA_PORT, VELODYNE_POSITION_PORT};
+    use crate::velodyne::{DATA_PORT, POSITION_PORT};
 
     #[test]
     fn the_port_filter_keeps_one_stream_and_counts_the_other() {
         let sent = velodyne_traffic(40);
         let bytes = write_pcap(&sent, TimestampResolution::Nanosecond);
-        for (port, len) in [(VELODYNE_DATA_PORT, 1206), (VELODYNE_POSITION_PORT, 512)] {
+        for (port, len) in [(DATA_PORT, 1206), (POSITION_PORT, 512)] {
             let (got, stats) = read_all(&bytes, Some(port));
             let expected: Vec<Sent> = sent
                 .iter()
