@@ -74,7 +74,8 @@ pub struct CameraFrameHeader {
     pub has_camera_sequence: u8,
     /// 1 if `cycle_time_raw` is set.
     pub has_cycle_time: u8,
-    /// The video mode ([`mode_code`]).
+    /// The video mode: its Format7 mode number ([`hal::ladybug::Mode::format7_index`]: 7, 3,
+    /// 0, 2), the byte the camera's frame store records too.
     pub mode: u8,
     /// Zero.
     pub reserved: u8,
@@ -92,21 +93,9 @@ impl CameraFrameHeader {
             .then(|| hal::ladybug::cycle_time::CycleTime::from_raw(self.cycle_time_raw))
     }
 
-    /// The video mode, if the code is known.
+    /// The video mode, if truthcart supports its Format7 mode number.
     pub fn mode(&self) -> Option<hal::ladybug::Mode> {
-        hal::ladybug::Mode::ALL
-            .into_iter()
-            .find(|m| mode_code(*m) == self.mode)
-    }
-}
-
-/// A video mode's code in [`CameraFrameHeader::mode`].
-pub fn mode_code(mode: hal::ladybug::Mode) -> u8 {
-    match mode {
-        hal::ladybug::Mode::Jpeg => 7,
-        hal::ladybug::Mode::JpegHalfHeight => 3,
-        hal::ladybug::Mode::Raw => 0,
-        hal::ladybug::Mode::RawHalfHeight => 2,
+        hal::ladybug::Mode::from_format7_index(self.mode)
     }
 }
 
@@ -255,11 +244,40 @@ mod tests {
         let h = CameraFrameHeader {
             camera_sequence: 9,
             has_camera_sequence: 1,
-            mode: mode_code(hal::ladybug::Mode::Raw),
+            mode: hal::ladybug::Mode::Raw.format7_index(),
             ..CameraFrameHeader::default()
         };
         assert_eq!(h.camera_sequence(), Some(9));
         assert_eq!(h.cycle_time(), None);
         assert_eq!(h.mode(), Some(hal::ladybug::Mode::Raw));
+    }
+
+    #[test]
+    fn camera_header_mode_bytes_are_the_format7_numbers() {
+        use hal::ladybug::Mode;
+        // The wire values subscribers already read: they must never change.
+        for (mode, byte) in [
+            (Mode::Jpeg, 7),
+            (Mode::JpegHalfHeight, 3),
+            (Mode::Raw, 0),
+            (Mode::RawHalfHeight, 2),
+        ] {
+            let h = CameraFrameHeader {
+                mode: mode.format7_index(),
+                ..CameraFrameHeader::default()
+            };
+            assert_eq!(h.mode, byte, "{mode:?}");
+            assert_eq!(h.mode(), Some(mode));
+        }
+        for unknown in [1, 4, 5, 6, 8, 255] {
+            let h = CameraFrameHeader {
+                mode: unknown,
+                ..CameraFrameHeader::default()
+            };
+            assert_eq!(h.mode(), None, "{unknown}");
+        }
+        // The layout around the byte is unchanged.
+        assert_eq!(std::mem::size_of::<CameraFrameHeader>(), 48);
+        assert_eq!(std::mem::offset_of!(CameraFrameHeader, mode), 46);
     }
 }

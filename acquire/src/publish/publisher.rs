@@ -24,8 +24,8 @@ use super::status::StatusPublisher;
 use crate::lidar::PacketSlot;
 use contract::lidar_batch::{BatchPacketFields, LidarBatchWriter};
 use contract::schema::{
-    self, mode_code, CameraFrameHeader, IpcService, LidarBatchHeader, ServiceLayout,
-    PUBLISHER_LOANED_SAMPLES, SUBSCRIBER_BORROWED_SAMPLES,
+    self, CameraFrameHeader, IpcService, LidarBatchHeader, ServiceLayout, PUBLISHER_LOANED_SAMPLES,
+    SUBSCRIBER_BORROWED_SAMPLES,
 };
 use contract::{IpcError, MAX_DATAGRAM_BYTES};
 use hal::host_clock::monotonic_ns;
@@ -443,7 +443,7 @@ impl CameraPublisher {
             dropped: meta.dropped,
             has_camera_sequence: u8::from(meta.sequence.is_some()),
             has_cycle_time: u8::from(meta.cycle_time.is_some()),
-            mode: mode_code(meta.mode),
+            mode: meta.mode.format7_index(),
             reserved: 0,
         };
         let sent = match self.publisher.loan_slice_uninit(bytes.len()) {
