@@ -7,7 +7,8 @@
 //! `Config::load(run.toml)` uses exactly the file the run was recorded with). The Velodyne
 //! says who it is only through the status bytes of its data packets (firmware `V`, GPS `G`,
 //! temperature `T`, and over 4,160 packets its stored calibration block), so at stop the
-//! head of the run's own `lidar.pcap` is read back and the snapshot is rewritten atomically.
+//! head of the run's own `lidar.pcap` is read back ([`UnitReport::from_capture`]) and the
+//! snapshot is rewritten atomically.
 //! Reading the recording, rather than decoding on the writer thread, keeps the hot path as
 //! it is and describes what was actually recorded.
 
@@ -18,15 +19,15 @@ use std::path::Path;
 use config::{CameraRecord, Config, LidarRecord, RunRecord};
 use hal::pcap::PcapFile;
 use hal::velodyne::calibration::Calibration;
-use hal::velodyne::status::StatusCycleAssembler;
-use hal::velodyne::Packet;
+use hal::velodyne::status::PACKETS_PER_BLOCK;
+use hal::velodyne::UnitReport;
 use sha2::{Digest, Sha256};
 
 /// Where the copied calibration goes inside a run.
 pub const CALIBRATION_DIR: &str = "calibration";
 /// Data packets read at stop looking for the status cycle: a whole calibration block takes
 /// 4,160 (260 cycles of 16); twice that tolerates a start mid-cycle and a few losses.
-const STATUS_PACKETS_READ: usize = 8_320;
+const STATUS_PACKETS_READ: usize = 2 * PACKETS_PER_BLOCK;
 
 /// The config snapshot of a run and its provenance, before it is written.
 #[derive(Debug, Clone)]
@@ -109,74 +110,41 @@ impl RunSnapshot {
         let Some(run) = self.config.run.as_mut() else {
             return;
         };
-        match read_unit(pcap, data_port) {
-            Ok(unit) => unit.fill(&mut run.lidar, &self.used_calibration),
+        let report = PcapFile::open(pcap)
+            .and_then(|file| UnitReport::from_capture(&file, data_port, Some(STATUS_PACKETS_READ)));
+        match report {
+            Ok(report) => fill_unit(&mut run.lidar, report, &self.used_calibration),
             Err(e) => log::warn!("{}: no unit status read: {e}", pcap.display()),
         }
     }
 }
 
-/// What the status bytes said.
-#[derive(Debug, Default)]
-struct UnitReport {
-    firmware_version: Option<u8>,
-    gps_status: Option<u8>,
-    temperature_c: Option<u8>,
-    block: Option<hal::velodyne::status::CalibrationBlock>,
-}
-
-impl UnitReport {
-    fn fill(self, lidar: &mut LidarRecord, used: &Calibration) {
-        lidar.firmware_version = self.firmware_version;
-        lidar.gps_status = self.gps_status;
-        lidar.temperature_c = self.temperature_c;
-        lidar.unit_calibration_block = self.block.is_some();
-        if let Some(block) = self.block {
-            lidar.unit_calibration_differences = block
-                .to_calibration()
-                .ok()
-                .map(|unit| used.compare(&unit).len() as u32);
-            let meta = block.meta();
-            lidar.unit_motor_rpm = Some(meta.motor_rpm);
-            lidar.unit_calibration_date = meta.calibration_date.map(|d| {
-                format!(
-                    "{:04}-{:02}-{:02}T{:02}:{:02}:{:02}",
-                    2000 + u32::from(d.year_since_2000),
-                    d.month,
-                    d.day,
-                    d.hour,
-                    d.minute,
-                    d.second
-                )
-            });
-        }
+/// What the status bytes said, into the `[run.lidar]` record; the unit's calibration block is
+/// compared with `used`, the calibration the run decodes with.
+fn fill_unit(lidar: &mut LidarRecord, report: UnitReport, used: &Calibration) {
+    lidar.firmware_version = report.unit.map(|u| u.firmware_version);
+    lidar.gps_status = report.unit.map(|u| u.gps_status);
+    lidar.temperature_c = report.unit.map(|u| u.temperature_c);
+    lidar.unit_calibration_block = report.block.is_some();
+    if let Some(block) = report.block {
+        lidar.unit_calibration_differences = block
+            .to_calibration()
+            .ok()
+            .map(|unit| used.compare(&unit).len() as u32);
+        let meta = block.meta();
+        lidar.unit_motor_rpm = Some(meta.motor_rpm);
+        lidar.unit_calibration_date = meta.calibration_date.map(|d| {
+            format!(
+                "{:04}-{:02}-{:02}T{:02}:{:02}:{:02}",
+                2000 + u32::from(d.year_since_2000),
+                d.month,
+                d.day,
+                d.hour,
+                d.minute,
+                d.second
+            )
+        });
     }
-}
-
-fn read_unit(pcap: &Path, data_port: u16) -> Result<UnitReport, String> {
-    let file = PcapFile::open(pcap).map_err(|e| e.to_string())?;
-    let datagrams = file.datagrams(Some(data_port)).map_err(|e| e.to_string())?;
-    let mut assembler = StatusCycleAssembler::new();
-    let mut report = UnitReport::default();
-    // Malformed packets are in the recording too (nothing the sensor sent is dropped); they
-    // carry no trustworthy status bytes and are skipped here.
-    for datagram in datagrams
-        .filter_map(|d| Packet::new_checked(d.payload).ok())
-        .take(STATUS_PACKETS_READ)
-    {
-        if let Some(block) = assembler.push(datagram.status_type(), datagram.status_value()) {
-            report.block = Some(block);
-        }
-        if report.block.is_some() && assembler.unit_status().is_some() {
-            break;
-        }
-    }
-    if let Some(unit) = assembler.unit_status() {
-        report.firmware_version = Some(unit.firmware_version);
-        report.gps_status = Some(unit.gps_status);
-        report.temperature_c = Some(unit.temperature_c);
-    }
-    Ok(report)
 }
 
 /// `unix_ns` as `YYYY-MM-DDTHH:MM:SSZ` (UTC).
@@ -211,6 +179,7 @@ mod tests {
     use super::*;
     use hal::pcap::{PcapWriter, PcapWriterOptions};
     use hal::velodyne::test_pattern::{TestPattern, TestPatternConfig};
+    use hal::velodyne::DATA_PORT;
 
     #[test]
     fn start_times_read_as_utc() {
@@ -302,7 +271,7 @@ mod tests {
             CameraRecord::default(),
         )
         .expect("prepare");
-        snapshot.add_lidar_unit(&pcap, 2368);
+        snapshot.add_lidar_unit(&pcap, DATA_PORT);
         let lidar = snapshot.config.run.expect("[run]").lidar;
         assert_eq!(lidar.calibration_source, "bundled");
         assert_eq!(lidar.firmware_version, Some(0x38));
@@ -322,7 +291,7 @@ mod tests {
         )
         .expect("prepare");
         snapshot.used_calibration = other;
-        snapshot.add_lidar_unit(&pcap, 2368);
+        snapshot.add_lidar_unit(&pcap, DATA_PORT);
         let lidar = snapshot.config.run.expect("[run]").lidar;
         assert!(lidar.unit_calibration_differences.unwrap_or(0) >= 1);
 
@@ -334,7 +303,7 @@ mod tests {
             CameraRecord::default(),
         )
         .expect("prepare");
-        empty.add_lidar_unit(&dir.path().join("missing.pcap"), 2368);
+        empty.add_lidar_unit(&dir.path().join("missing.pcap"), DATA_PORT);
         let lidar = empty.config.run.expect("[run]").lidar;
         assert_eq!(lidar.firmware_version, None);
         assert!(!lidar.unit_calibration_block);

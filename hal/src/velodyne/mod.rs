@@ -7,6 +7,7 @@
 //! - [`model`]: the supported models and their firing timing.
 //! - [`calibration`]: per-laser calibration from db.xml, ROS YAML or the unit itself.
 //! - [`status`]: the HDL-64E status-byte cycle and the calibration block it carries.
+//! - [`unit_report`]: what a capture's status bytes say about the unit ([`UnitReport`]).
 //! - [`decode`]: returns to points ([`PointDecoder`]).
 //! - [`scan`]: points to scans cut by azimuth ([`ScanAssembler`]).
 //!
@@ -34,6 +35,7 @@ pub mod position;
 pub mod scan;
 pub mod status;
 pub mod test_pattern;
+pub mod unit_report;
 
 pub use calibration::{
     Calibration, CalibrationDifference, CalibrationError, CalibrationSource, CalibrationTolerance,
@@ -51,3 +53,4 @@ pub use status::{
     CalibrationBlock, CalibrationBlockMeta, StatusCycleAssembler, StatusCycleEncoder, StatusError,
     UnitStatus,
 };
+pub use unit_report::{UnitReport, UnitReportCounts};
