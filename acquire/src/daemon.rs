@@ -51,7 +51,7 @@ use crate::publish::{shm, CameraPublisher, IpcPublishers, LidarPublisher};
 use crate::recorder::events::{EventLog, CLOCK_EVENT_INTERVAL};
 use crate::recorder::lidar::LidarWriter;
 use crate::recorder::provenance::{utc_iso, RunSnapshot};
-use crate::recorder::{self, ActiveRun, RunRecovery, EVENTS_FILE};
+use crate::recorder::{self, ActiveRun, RunRecovery};
 use contract::control::{self, CameraStatus, LidarStatus, RecordingStatus, Status, STATUS_VERSION};
 use contract::status::STATUS_TOPIC;
 use contract::{IpcError, ServiceLayout};
@@ -571,7 +571,7 @@ impl Supervisor {
             .write(&layout.run_toml())
             .map_err(|e| format!("{}: {e}", layout.run_toml().display()))?;
         self.run_snapshot = Some(snapshot);
-        let events_path = dir.join(EVENTS_FILE);
+        let events_path = layout.events_jsonl();
         let events =
             EventLog::open(&events_path).map_err(|e| format!("{}: {e}", events_path.display()))?;
         let clock = ClockOffset::sample();

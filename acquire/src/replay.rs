@@ -26,6 +26,7 @@ use config::camera::ReplayAnchor;
 use config::{CameraBackend, Config};
 use hal::pcap::{PcapFile, PcapLidarSource, PcapReadError};
 use hal::record::frame_store::{FrameStore, FrameStoreError};
+use hal::record::run_dir::RECORDING_MARKER;
 use hal::record::RunDir;
 use hal::source::{
     stream_lidar, LidarPacketMeta, LidarSource, StreamConfig, StreamError, StreamStats,
@@ -35,7 +36,7 @@ use nix::sys::signal::{SigSet, Signal};
 use serde::Serialize;
 
 use crate::daemon::{self, DaemonError, DaemonOptions};
-use crate::recorder::{self, MARKER_FILE};
+use crate::recorder;
 use contract::control::{client, Request, Status};
 
 /// Replay speeds accepted (the range of `camera.replay_speed`).
@@ -67,7 +68,7 @@ pub enum ReplayError {
     NotADirectory(PathBuf),
     /// The run still carries the recorder's marker.
     #[error(
-        "{}: the run was left unclean by a crash (it still has {MARKER_FILE}); run \
+        "{}: the run was left unclean by a crash (it still has {RECORDING_MARKER}); run \
          `truthcart recover {}` first (it cuts torn tails and rebuilds the index)",
         dir.display(), dir.display()
     )]
@@ -166,13 +167,13 @@ impl RecordedRun {
         if !dir.is_dir() {
             return Err(ReplayError::NotADirectory(dir));
         }
-        if dir.join(MARKER_FILE).exists() {
+        let layout = RunDir::new(&dir);
+        if layout.recording_marker().exists() {
             return Err(match recorder::live_owner(&dir) {
                 Some(pid) => ReplayError::InUse { dir, pid },
                 None => ReplayError::Unclean { dir },
             });
         }
-        let layout = RunDir::new(&dir);
         let pcap = layout.lidar_pcap();
         if !pcap.is_file() {
             return Err(ReplayError::NoPcap(pcap));
@@ -766,11 +767,12 @@ mod tests {
 
     fn run_dir_with(pcap: bool, marker: bool) -> tempfile::TempDir {
         let dir = tempfile::tempdir().unwrap();
+        let run = RunDir::new(dir.path());
         if pcap {
-            std::fs::write(dir.path().join("lidar.pcap"), b"not a pcap").unwrap();
+            std::fs::write(run.lidar_pcap(), b"not a pcap").unwrap();
         }
         if marker {
-            std::fs::write(dir.path().join(MARKER_FILE), "pid 4294967295\n").unwrap();
+            std::fs::write(run.recording_marker(), "pid 4294967295\n").unwrap();
         }
         dir
     }

@@ -32,6 +32,7 @@ use crossbeam_channel::{Receiver, Sender};
 use hal::clock_model::ClockModelConfig;
 use hal::ladybug::sequence::SequenceTracker;
 use hal::record::frame_store::{self, FrameStoreSource, FrameStoreWriter, RecordMeta};
+use hal::record::RunDir;
 use hal::source::{CameraFrameMeta, CameraSource};
 use serde::{Deserialize, Serialize};
 use serde_json::json;
@@ -248,7 +249,7 @@ pub fn open_source(
 
 /// A replay path names a run directory (its `camera/` is used) or a frame store directory.
 fn replay_store_dir(path: &Path) -> PathBuf {
-    let camera = path.join("camera");
+    let camera = RunDir::new(path).camera_dir();
     if camera.join(frame_store::DATA_FILE).exists() {
         camera
     } else {

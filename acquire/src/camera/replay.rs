@@ -16,6 +16,7 @@ use std::time::{Duration, Instant};
 use config::camera::ReplayAnchor;
 use hal::pcap::PcapFile;
 use hal::record::frame_store::FrameStoreSource;
+use hal::record::RunDir;
 use hal::source::{CameraFrameMeta, CameraSource, PacedCamera, StreamClock};
 use hal::velodyne::DATA_PORT;
 
@@ -62,7 +63,7 @@ impl ReplayCamera {
                             .to_owned(),
                     );
                 };
-                camera.origin_ns = first_lidar_ns(&dir.join("lidar.pcap"))?;
+                camera.origin_ns = first_lidar_ns(&RunDir::new(dir).lidar_pcap())?;
                 camera.anchor = lidar;
                 if camera.anchor.is_none() {
                     return Err("camera.replay_anchor = \"lidar\": no LIDAR receiver".to_owned());

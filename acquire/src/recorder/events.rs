@@ -153,7 +153,7 @@ mod tests {
     #[test]
     fn a_torn_last_line_is_cut() {
         let dir = tempfile::tempdir().expect("tempdir");
-        let path = dir.path().join("events.jsonl");
+        let path = hal::record::RunDir::new(dir.path()).events_jsonl();
         let log = EventLog::open(&path).expect("open");
         log.log("start", Value::Null).expect("log");
         drop(log);

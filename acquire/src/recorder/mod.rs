@@ -42,11 +42,6 @@ use serde::{Deserialize, Serialize};
 use self::events::EventLog;
 use self::pcap_tail::PcapRepair;
 
-/// The marker file of a run being written.
-pub const MARKER_FILE: &str = ".recording";
-/// The events log of a run.
-pub const EVENTS_FILE: &str = "events.jsonl";
-
 /// One run being recorded, shared by the threads that write it and the daemon that
 /// reports on it.
 #[derive(Debug)]
@@ -168,7 +163,7 @@ pub fn create_run_dir(root: &Path, unix_ns: u64) -> io::Result<PathBuf> {
         match fs::create_dir(&dir) {
             Ok(()) => {
                 fs::write(
-                    dir.join(MARKER_FILE),
+                    RunDir::new(&dir).recording_marker(),
                     format!("pid {}\n", std::process::id()),
                 )?;
                 sync_dir(&dir)?;
@@ -192,7 +187,7 @@ pub fn create_run_dir(root: &Path, unix_ns: u64) -> io::Result<PathBuf> {
 /// truthcart: such a run is being written, not left by a crash, and must not be "recovered"
 /// (a second daemon started by mistake would otherwise cut a live recording).
 pub fn live_owner(dir: &Path) -> Option<u32> {
-    let marker = fs::read_to_string(dir.join(MARKER_FILE)).ok()?;
+    let marker = fs::read_to_string(RunDir::new(dir).recording_marker()).ok()?;
     let pid: u32 = marker.trim().strip_prefix("pid ")?.trim().parse().ok()?;
     if pid == std::process::id() {
         return Some(pid);
@@ -203,7 +198,7 @@ pub fn live_owner(dir: &Path) -> Option<u32> {
 
 /// Removes the marker of a cleanly closed run, durably.
 pub fn close_run_dir(dir: &Path) -> io::Result<()> {
-    match fs::remove_file(dir.join(MARKER_FILE)) {
+    match fs::remove_file(RunDir::new(dir).recording_marker()) {
         Ok(()) => {}
         Err(e) if e.kind() == io::ErrorKind::NotFound => {}
         Err(e) => return Err(e),
@@ -226,7 +221,7 @@ pub fn unclean_runs(root: &Path) -> io::Result<Vec<PathBuf>> {
     };
     for entry in entries {
         let path = entry?.path();
-        if path.is_dir() && path.join(MARKER_FILE).exists() {
+        if path.is_dir() && RunDir::new(&path).recording_marker().exists() {
             runs.push(path);
         }
     }
@@ -357,7 +352,7 @@ pub fn recover_run(dir: &Path) -> Result<RunRecovery, RecoverError> {
         });
     }
     let run = RunDir::new(dir);
-    let was_unclean = dir.join(MARKER_FILE).exists();
+    let was_unclean = run.recording_marker().exists();
     let pcap = run.lidar_pcap();
     let lidar = pcap
         .exists()
@@ -375,7 +370,7 @@ pub fn recover_run(dir: &Path) -> Result<RunRecovery, RecoverError> {
     } else {
         None
     };
-    let events_path = dir.join(EVENTS_FILE);
+    let events_path = run.events_jsonl();
     let io_err = |path: &Path| {
         let path = path.to_owned();
         move |source| RecoverError::Io { path, source }
@@ -432,8 +427,9 @@ mod tests {
     fn recovering_a_crashed_run_cuts_and_logs() {
         let root = tempfile::tempdir().expect("tempdir");
         let dir = create_run_dir(root.path(), 0).expect("run");
+        let run = RunDir::new(&dir);
         let mut w = hal::pcap::PcapWriter::create(
-            dir.join("lidar.pcap"),
+            run.lidar_pcap(),
             hal::pcap::PcapWriterOptions::default(),
         )
         .expect("pcap");
@@ -444,17 +440,17 @@ mod tests {
         drop(w);
         let f = fs::OpenOptions::new()
             .append(true)
-            .open(dir.join("lidar.pcap"))
+            .open(run.lidar_pcap())
             .expect("open");
         f.set_len(24 + 2 * 1264 + 500).expect("cut");
         // The marker names this (live) process: the run is in use and left alone.
         assert!(matches!(recover_run(&dir), Err(RecoverError::InUse { .. })));
-        fs::write(dir.join(MARKER_FILE), "pid 4294967295\n").expect("dead owner");
+        fs::write(run.recording_marker(), "pid 4294967295\n").expect("dead owner");
         let r = recover_run(&dir).expect("recover");
         assert!(r.was_unclean);
         assert_eq!(r.lidar.map(|l| (l.records, l.bytes_cut)), Some((2, 500)));
-        assert!(!dir.join(MARKER_FILE).exists());
-        let events = fs::read_to_string(dir.join(EVENTS_FILE)).expect("events");
+        assert!(!run.recording_marker().exists());
+        let events = fs::read_to_string(run.events_jsonl()).expect("events");
         let first: serde_json::Value =
             serde_json::from_str(events.lines().next().unwrap_or("")).expect("json line");
         assert_eq!(first["event"], "recovered", "{events}");

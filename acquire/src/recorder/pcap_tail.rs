@@ -271,7 +271,7 @@ mod tests {
     #[test]
     fn repair_cuts_the_file_and_the_reader_agrees() {
         let dir = tempfile::tempdir().expect("tempdir");
-        let path = dir.path().join("lidar.pcap");
+        let path = hal::record::RunDir::new(dir.path()).lidar_pcap();
         let bytes = capture(5);
         std::fs::write(&path, &bytes[..bytes.len() - 100]).expect("write");
         let r = repair(&path).expect("repair");

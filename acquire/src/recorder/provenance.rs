@@ -18,13 +18,13 @@ use std::path::Path;
 
 use config::{CameraRecord, Config, LidarRecord, RunRecord};
 use hal::pcap::PcapFile;
+use hal::record::run_dir::CALIBRATION_DIR;
+use hal::record::RunDir;
 use hal::velodyne::calibration::Calibration;
 use hal::velodyne::status::PACKETS_PER_BLOCK;
 use hal::velodyne::UnitReport;
 use sha2::{Digest, Sha256};
 
-/// Where the copied calibration goes inside a run.
-pub const CALIBRATION_DIR: &str = "calibration";
 /// Data packets read at stop looking for the status cycle: a whole calibration block takes
 /// 4,160 (260 cycles of 16); twice that tolerates a start mid-cycle and a few losses.
 const STATUS_PACKETS_READ: usize = 2 * PACKETS_PER_BLOCK;
@@ -66,7 +66,7 @@ impl RunSnapshot {
                 .file_name()
                 .map_or_else(|| "calibration".into(), |n| n.to_owned());
             let relative = Path::new(CALIBRATION_DIR).join(name);
-            fs::create_dir_all(dir.join(CALIBRATION_DIR))?;
+            fs::create_dir_all(RunDir::new(dir).calibration_dir())?;
             write_synced(&dir.join(&relative), &bytes)?;
             lidar.calibration_source = source.display().to_string();
             lidar.calibration_sha256 = hex(&Sha256::digest(&bytes));
@@ -197,6 +197,7 @@ mod tests {
         config.lidar.calibration = Some(source.clone());
         let run = dir.path().join("run");
         fs::create_dir_all(&run).expect("run dir");
+        let layout = RunDir::new(&run);
         let snapshot = RunSnapshot::prepare(
             &config,
             &run,
@@ -207,10 +208,10 @@ mod tests {
             },
         )
         .expect("prepare");
-        snapshot.write(&run.join("run.toml")).expect("write");
+        snapshot.write(&layout.run_toml()).expect("write");
         // Editing the original afterwards does not touch the run.
         fs::write(&source, b"<edited/>").expect("edit");
-        let text = fs::read_to_string(run.join("run.toml")).expect("read");
+        let text = fs::read_to_string(layout.run_toml()).expect("read");
         let loaded = Config::from_toml_str(&text, "run.toml").expect("loads");
         let copy = run.join(loaded.lidar.calibration.as_ref().expect("copy named"));
         assert_eq!(fs::read(copy).expect("copy"), original);
@@ -226,7 +227,7 @@ mod tests {
         assert_eq!(record.lidar.calibration_sha256.len(), 64);
         assert_eq!(record.camera.backend, "simulator");
         assert_eq!(record.started_utc, "2026-12-14T04:00:00Z");
-        assert!(!run.join("run.toml.tmp").exists());
+        assert!(!layout.run_toml().with_extension("toml.tmp").exists());
 
         // A calibration that does not parse stops the start with the file named.
         fs::write(&source, b"not a calibration").expect("corrupt");
@@ -261,7 +262,7 @@ mod tests {
     #[test]
     fn the_unit_reports_itself_through_the_status_bytes_of_the_recording() {
         let dir = tempfile::tempdir().expect("tempdir");
-        let pcap = dir.path().join("lidar.pcap");
+        let pcap = RunDir::new(dir.path()).lidar_pcap();
         // One whole calibration cycle is 4,160 packets; start anywhere in it.
         write_capture(&pcap, 6_000);
         let mut snapshot = RunSnapshot::prepare(
