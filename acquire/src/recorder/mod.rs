@@ -211,6 +211,16 @@ pub fn sync_dir(dir: &Path) -> io::Result<()> {
     fs::File::open(dir)?.sync_all()
 }
 
+/// (available to unprivileged users, total) bytes of the file system holding `path`.
+pub fn disk_space(path: &Path) -> Option<(u64, u64)> {
+    let s = nix::sys::statvfs::statvfs(path).ok()?;
+    let unit = s.fragment_size() as u64;
+    Some((
+        (s.blocks_available() as u64).saturating_mul(unit),
+        (s.blocks() as u64).saturating_mul(unit),
+    ))
+}
+
 /// The run directories under `root` that still carry the marker, oldest name first.
 pub fn unclean_runs(root: &Path) -> io::Result<Vec<PathBuf>> {
     let mut runs = Vec::new();

@@ -209,7 +209,7 @@ pub fn run(mut args: DemoArgs) -> anyhow::Result<ExitCode> {
     // that would leave less than its margin free, so check before starting.
     let run_bytes = dir_bytes(&sim.join("lidar.pcap")) + dir_bytes(&sim.join("camera"));
     let need = run_bytes + MIN_FREE_BYTES;
-    if let Some((free, _)) = acquire::daemon::disk_space(&out) {
+    if let Some((free, _)) = acquire::recorder::disk_space(&out) {
         if free < need {
             bail!(
                 "{}: {:.1} GB free, the demo's recording needs {:.1} GB (plus {:.1} GB margin): \
