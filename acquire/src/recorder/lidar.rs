@@ -3,9 +3,11 @@
 //!
 //! The ring is drained whether or not a run records, so the receive thread never drops for a
 //! full ring between runs. Each datagram is written raw, malformed ones included (nothing
-//! the sensor sent is thrown away), with its kernel receive stamp (CLOCK_REALTIME, which is
-//! what pcap readers expect) and its real source address and port; the destination is the
-//! socket's port on the broadcast address the Velodyne sends to (the socket is bound to
+//! the sensor sent is thrown away), with its kernel receive stamp on the run's one timeline
+//! (the monotonic stamp plus the offset sampled when the run started,
+//! [`ActiveRun::recorded_ns`]: wall-clock dates, as pcap readers expect, that never jump
+//! when the wall clock is stepped) and its real source address and port; the destination is
+//! the socket's port on the broadcast address the Velodyne sends to (the socket is bound to
 //! 0.0.0.0, so the datagram's own destination address is not known).
 //!
 //! The same loop publishes: every datagram, recorded or not, malformed or not, goes into the

@@ -12,17 +12,24 @@
 //!   calibration/   a copy of the LIDAR calibration file used (run.toml names the copy)
 //!   events.jsonl   start, stop, drops, gaps, errors (see [`events`])
 //!   lidar.pcap     every datagram from the sensor, raw, nanosecond pcap, record time = the
-//!                  kernel receive stamp (CLOCK_REALTIME), real source address and port
-//!   camera/        the frame store (hal::record::frame_store), when a camera is running
+//!                  kernel receive stamp on the host timeline (CLOCK_MONOTONIC) plus the
+//!                  `CLOCK_REALTIME - CLOCK_MONOTONIC` offset sampled when the run started
+//!                  ([`ActiveRun::recorded_ns`]), real source address and port
+//!   camera/        the frame store (hal::record::frame_store), when a camera is running;
+//!                  arrival times on the same timeline
 //! ```
+//!
+//! The names are [`hal::record::run_dir`]'s, and every path into a run is built by
+//! [`RunDir`], as every other reader and writer of runs builds it.
 //!
 //! The LIDAR's datagrams are written by [`lidar::LidarWriter`], a thread fed from the
 //! receive path's ring; the camera's by the camera thread ([`crate::camera`]). Both buffer
 //! their writes and flush + fdatasync every `recording.fsync_interval_ms` (1 s by default):
 //! a `kill -9` loses nothing handed to the kernel, a power loss at most that interval.
 //! A full disk stops the run cleanly: the failing stream's file is cut back to its last whole
-//! record, the other stream is stopped and synced, and the run is closed with a `disk_full`
-//! event, while receiving goes on.
+//! record and a `disk_full` event is logged ([`ActiveRun::stream_failed`]; another write
+//! error logs `write_error`), then the daemon stops the other stream, syncs it and closes the
+//! run (its `stop` event says `write_failed`), while receiving goes on.
 
 pub mod events;
 pub mod lidar;
