@@ -22,9 +22,9 @@ use fusion::clock::LidarClock;
 use fusion::odometry::capture::MIN_SCAN_POINTS;
 use fusion::odometry::trajectory::{write_tum, StampedPose};
 use fusion::odometry::{points_from_scan, scan_end_us, Odometry, OdometryConfig, TimedPoint};
-use hal::pcap::{PcapFile, VELODYNE_DATA_PORT};
+use hal::pcap::PcapFile;
 use hal::velodyne::packet::Packet;
-use hal::velodyne::{Calibration, Model, ScanAssembler, ScanConfig};
+use hal::velodyne::{Calibration, Model, ScanAssembler, ScanConfig, DATA_PORT};
 
 const MAGIC: &[u8; 8] = b"TCSCANS1";
 
@@ -53,7 +53,7 @@ fn export(pcap: &Path, out: &Path, calibration: &Calibration) -> anyhow::Result<
             scans.push((scan_end_us(&scan), points_from_scan(&scan)));
         }
     };
-    for d in file.datagrams(Some(VELODYNE_DATA_PORT))? {
+    for d in file.datagrams(Some(DATA_PORT))? {
         if let Ok(scan) = assembler.push_bytes(d.payload) {
             clock.observe(Packet::new_unchecked(d.payload).timestamp_us(), d.t_ns);
             if let Some(scan) = scan {

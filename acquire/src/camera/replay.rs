@@ -14,9 +14,11 @@ use std::sync::Arc;
 use std::time::{Duration, Instant};
 
 use config::camera::ReplayAnchor;
-use hal::pcap::{PcapFile, VELODYNE_DATA_PORT};
+use hal::pcap::PcapFile;
 use hal::record::frame_store::FrameStoreSource;
+use hal::record::RunDir;
 use hal::source::{CameraFrameMeta, CameraSource, PacedCamera, StreamClock};
+use hal::velodyne::DATA_PORT;
 
 use super::FrameSource;
 use crate::lidar::LidarStats;
@@ -61,7 +63,7 @@ impl ReplayCamera {
                             .to_owned(),
                     );
                 };
-                camera.origin_ns = first_lidar_ns(&dir.join("lidar.pcap"))?;
+                camera.origin_ns = first_lidar_ns(&RunDir::new(dir).lidar_pcap())?;
                 camera.anchor = lidar;
                 if camera.anchor.is_none() {
                     return Err("camera.replay_anchor = \"lidar\": no LIDAR receiver".to_owned());
@@ -89,7 +91,7 @@ fn first_lidar_ns(pcap: &Path) -> Result<u64, String> {
     // The port a replay sends (a run recorded on another port than 2368 holds that port).
     let port = crate::replay::lidar_data_port(&file)
         .map_err(|e| format!("replay anchor: {e}"))?
-        .unwrap_or(VELODYNE_DATA_PORT);
+        .unwrap_or(DATA_PORT);
     let mut datagrams = file
         .datagrams(Some(port))
         .map_err(|e| format!("replay anchor: {e}"))?;

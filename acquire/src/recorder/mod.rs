@@ -12,17 +12,24 @@
 //!   calibration/   a copy of the LIDAR calibration file used (run.toml names the copy)
 //!   events.jsonl   start, stop, drops, gaps, errors (see [`events`])
 //!   lidar.pcap     every datagram from the sensor, raw, nanosecond pcap, record time = the
-//!                  kernel receive stamp (CLOCK_REALTIME), real source address and port
-//!   camera/        the frame store (hal::record::frame_store), when a camera is running
+//!                  kernel receive stamp on the host timeline (CLOCK_MONOTONIC) plus the
+//!                  `CLOCK_REALTIME - CLOCK_MONOTONIC` offset sampled when the run started
+//!                  ([`ActiveRun::recorded_ns`]), real source address and port
+//!   camera/        the frame store (hal::record::frame_store), when a camera is running;
+//!                  arrival times on the same timeline
 //! ```
+//!
+//! The names are [`hal::record::run_dir`]'s, and every path into a run is built by
+//! [`RunDir`], as every other reader and writer of runs builds it.
 //!
 //! The LIDAR's datagrams are written by [`lidar::LidarWriter`], a thread fed from the
 //! receive path's ring; the camera's by the camera thread ([`crate::camera`]). Both buffer
 //! their writes and flush + fdatasync every `recording.fsync_interval_ms` (1 s by default):
 //! a `kill -9` loses nothing handed to the kernel, a power loss at most that interval.
 //! A full disk stops the run cleanly: the failing stream's file is cut back to its last whole
-//! record, the other stream is stopped and synced, and the run is closed with a `disk_full`
-//! event, while receiving goes on.
+//! record and a `disk_full` event is logged ([`ActiveRun::stream_failed`]; another write
+//! error logs `write_error`), then the daemon stops the other stream, syncs it and closes the
+//! run (its `stop` event says `write_failed`), while receiving goes on.
 
 pub mod events;
 pub mod lidar;
@@ -41,11 +48,6 @@ use serde::{Deserialize, Serialize};
 
 use self::events::EventLog;
 use self::pcap_tail::PcapRepair;
-
-/// The marker file of a run being written.
-pub const MARKER_FILE: &str = ".recording";
-/// The events log of a run.
-pub const EVENTS_FILE: &str = "events.jsonl";
 
 /// One run being recorded, shared by the threads that write it and the daemon that
 /// reports on it.
@@ -168,7 +170,7 @@ pub fn create_run_dir(root: &Path, unix_ns: u64) -> io::Result<PathBuf> {
         match fs::create_dir(&dir) {
             Ok(()) => {
                 fs::write(
-                    dir.join(MARKER_FILE),
+                    RunDir::new(&dir).recording_marker(),
                     format!("pid {}\n", std::process::id()),
                 )?;
                 sync_dir(&dir)?;
@@ -192,7 +194,7 @@ pub fn create_run_dir(root: &Path, unix_ns: u64) -> io::Result<PathBuf> {
 /// truthcart: such a run is being written, not left by a crash, and must not be "recovered"
 /// (a second daemon started by mistake would otherwise cut a live recording).
 pub fn live_owner(dir: &Path) -> Option<u32> {
-    let marker = fs::read_to_string(dir.join(MARKER_FILE)).ok()?;
+    let marker = fs::read_to_string(RunDir::new(dir).recording_marker()).ok()?;
     let pid: u32 = marker.trim().strip_prefix("pid ")?.trim().parse().ok()?;
     if pid == std::process::id() {
         return Some(pid);
@@ -203,7 +205,7 @@ pub fn live_owner(dir: &Path) -> Option<u32> {
 
 /// Removes the marker of a cleanly closed run, durably.
 pub fn close_run_dir(dir: &Path) -> io::Result<()> {
-    match fs::remove_file(dir.join(MARKER_FILE)) {
+    match fs::remove_file(RunDir::new(dir).recording_marker()) {
         Ok(()) => {}
         Err(e) if e.kind() == io::ErrorKind::NotFound => {}
         Err(e) => return Err(e),
@@ -216,6 +218,16 @@ pub fn sync_dir(dir: &Path) -> io::Result<()> {
     fs::File::open(dir)?.sync_all()
 }
 
+/// (available to unprivileged users, total) bytes of the file system holding `path`.
+pub fn disk_space(path: &Path) -> Option<(u64, u64)> {
+    let s = nix::sys::statvfs::statvfs(path).ok()?;
+    let unit = s.fragment_size() as u64;
+    Some((
+        (s.blocks_available() as u64).saturating_mul(unit),
+        (s.blocks() as u64).saturating_mul(unit),
+    ))
+}
+
 /// The run directories under `root` that still carry the marker, oldest name first.
 pub fn unclean_runs(root: &Path) -> io::Result<Vec<PathBuf>> {
     let mut runs = Vec::new();
@@ -226,7 +238,7 @@ pub fn unclean_runs(root: &Path) -> io::Result<Vec<PathBuf>> {
     };
     for entry in entries {
         let path = entry?.path();
-        if path.is_dir() && path.join(MARKER_FILE).exists() {
+        if path.is_dir() && RunDir::new(&path).recording_marker().exists() {
             runs.push(path);
         }
     }
@@ -357,7 +369,7 @@ pub fn recover_run(dir: &Path) -> Result<RunRecovery, RecoverError> {
         });
     }
     let run = RunDir::new(dir);
-    let was_unclean = dir.join(MARKER_FILE).exists();
+    let was_unclean = run.recording_marker().exists();
     let pcap = run.lidar_pcap();
     let lidar = pcap
         .exists()
@@ -375,7 +387,7 @@ pub fn recover_run(dir: &Path) -> Result<RunRecovery, RecoverError> {
     } else {
         None
     };
-    let events_path = dir.join(EVENTS_FILE);
+    let events_path = run.events_jsonl();
     let io_err = |path: &Path| {
         let path = path.to_owned();
         move |source| RecoverError::Io { path, source }
@@ -432,8 +444,9 @@ mod tests {
     fn recovering_a_crashed_run_cuts_and_logs() {
         let root = tempfile::tempdir().expect("tempdir");
         let dir = create_run_dir(root.path(), 0).expect("run");
+        let run = RunDir::new(&dir);
         let mut w = hal::pcap::PcapWriter::create(
-            dir.join("lidar.pcap"),
+            run.lidar_pcap(),
             hal::pcap::PcapWriterOptions::default(),
         )
         .expect("pcap");
@@ -444,17 +457,17 @@ mod tests {
         drop(w);
         let f = fs::OpenOptions::new()
             .append(true)
-            .open(dir.join("lidar.pcap"))
+            .open(run.lidar_pcap())
             .expect("open");
         f.set_len(24 + 2 * 1264 + 500).expect("cut");
         // The marker names this (live) process: the run is in use and left alone.
         assert!(matches!(recover_run(&dir), Err(RecoverError::InUse { .. })));
-        fs::write(dir.join(MARKER_FILE), "pid 4294967295\n").expect("dead owner");
+        fs::write(run.recording_marker(), "pid 4294967295\n").expect("dead owner");
         let r = recover_run(&dir).expect("recover");
         assert!(r.was_unclean);
         assert_eq!(r.lidar.map(|l| (l.records, l.bytes_cut)), Some((2, 500)));
-        assert!(!dir.join(MARKER_FILE).exists());
-        let events = fs::read_to_string(dir.join(EVENTS_FILE)).expect("events");
+        assert!(!run.recording_marker().exists());
+        let events = fs::read_to_string(run.events_jsonl()).expect("events");
         let first: serde_json::Value =
             serde_json::from_str(events.lines().next().unwrap_or("")).expect("json line");
         assert_eq!(first["event"], "recovered", "{events}");

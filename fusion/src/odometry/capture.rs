@@ -12,9 +12,9 @@
 use std::path::{Path, PathBuf};
 use std::time::{Duration, Instant};
 
-use hal::pcap::{PcapFile, PcapReadError, VELODYNE_DATA_PORT};
+use hal::pcap::{PcapFile, PcapReadError};
 use hal::velodyne::packet::{MalformedCounts, Packet};
-use hal::velodyne::{Calibration, CalibrationError, Model, ScanAssembler, ScanConfig};
+use hal::velodyne::{Calibration, CalibrationError, Model, ScanAssembler, ScanConfig, DATA_PORT};
 use thiserror::Error;
 
 use super::trajectory::StampedPose;
@@ -117,7 +117,7 @@ pub fn odometry_from_pcap(
         assembler.recycle(scan.points);
     };
     let t_start = Instant::now();
-    let mut datagrams = file.datagrams(Some(VELODYNE_DATA_PORT))?;
+    let mut datagrams = file.datagrams(Some(DATA_PORT))?;
     for datagram in datagrams.by_ref() {
         out.packets += 1;
         match assembler.push_bytes(datagram.payload) {

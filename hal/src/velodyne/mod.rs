@@ -1,9 +1,13 @@
 //! Velodyne HDL-64E S2 (and HDL-32E) sensors.
 //!
-//! - [`packet`]: the 1206-byte data packet (zero-copy [`Packet`] view, owned [`Repr`]).
+//! - [`packet`]: the 1206-byte data packet (zero-copy [`Packet`] view, owned [`Repr`]), sent
+//!   to UDP port [`DATA_PORT`].
+//! - [`position`]: the 512-byte position packet (sensor clock, IMU, the GPS's NMEA sentence),
+//!   sent to UDP port [`POSITION_PORT`].
 //! - [`model`]: the supported models and their firing timing.
 //! - [`calibration`]: per-laser calibration from db.xml, ROS YAML or the unit itself.
 //! - [`status`]: the HDL-64E status-byte cycle and the calibration block it carries.
+//! - [`unit_report`]: what a capture's status bytes say about the unit ([`UnitReport`]).
 //! - [`decode`]: returns to points ([`PointDecoder`]).
 //! - [`scan`]: points to scans cut by azimuth ([`ScanAssembler`]).
 //!
@@ -31,6 +35,7 @@ pub mod position;
 pub mod scan;
 pub mod status;
 pub mod test_pattern;
+pub mod unit_report;
 
 pub use calibration::{
     Calibration, CalibrationDifference, CalibrationError, CalibrationSource, CalibrationTolerance,
@@ -40,10 +45,12 @@ pub use decode::{DecoderOptions, Point, PointDecoder};
 pub use model::Model;
 pub use packet::{
     Bank, Block, BlockRepr, MalformedCounts, MalformedKind, Packet, PacketError, Repr, ReturnRepr,
-    BLOCKS_PER_PACKET, PAYLOAD_LEN, RETURNS_PER_BLOCK,
+    BLOCKS_PER_PACKET, DATA_PORT, PAYLOAD_LEN, RETURNS_PER_BLOCK,
 };
+pub use position::POSITION_PORT;
 pub use scan::{decode_scans, Gap, Scan, ScanAssembler, ScanConfig, SensorClockUnwrapper};
 pub use status::{
     CalibrationBlock, CalibrationBlockMeta, StatusCycleAssembler, StatusCycleEncoder, StatusError,
     UnitStatus,
 };
+pub use unit_report::{UnitReport, UnitReportCounts};

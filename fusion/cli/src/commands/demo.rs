@@ -212,7 +212,7 @@ pub fn run(mut args: DemoArgs) -> anyhow::Result<ExitCode> {
     // that would leave less than its margin free, so check before starting.
     let run_bytes = dir_bytes(&sim_run.lidar_pcap()) + dir_bytes(&sim_run.camera_dir());
     let need = run_bytes + MIN_FREE_BYTES;
-    if let Some((free, _)) = acquire::daemon::disk_space(&out) {
+    if let Some((free, _)) = acquire::recorder::disk_space(&out) {
         if free < need {
             bail!(
                 "{}: {:.1} GB free, the demo's recording needs {:.1} GB (plus {:.1} GB margin): \
@@ -423,7 +423,7 @@ fn spinner(msg: &str) -> ProgressBar {
 
 fn count_packets(pcap: &Path) -> anyhow::Result<u64> {
     let file = hal::pcap::PcapFile::open(pcap)?;
-    Ok(file.datagrams(Some(hal::pcap::VELODYNE_DATA_PORT))?.count() as u64)
+    Ok(file.datagrams(Some(hal::velodyne::DATA_PORT))?.count() as u64)
 }
 
 /// The simulated run's own configuration (its sensors' intrinsics at the rendered size),

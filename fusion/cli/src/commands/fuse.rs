@@ -17,7 +17,8 @@ use fusion::fuse::offline::feed_run_dir;
 use fusion::fuse::setup::setup_from_config;
 use fusion::fuse::store::RunDatabase;
 use fusion::fuse::{FusionRun, FLUSH_INTERVAL};
-use hal::pcap::{PcapFile, VELODYNE_DATA_PORT};
+use hal::pcap::PcapFile;
+use hal::velodyne::DATA_PORT;
 use hal::record::RunDir;
 
 /// "passes: markers" histogram, e.g. `3 passes: 24 markers` (one keyframe per pass).
@@ -123,7 +124,7 @@ pub fn run(args: FuseArgs) -> anyhow::Result<ExitCode> {
             if pcap.is_file() {
                 // The port fusion::fuse::offline reads the run's capture on.
                 let file = PcapFile::open(&pcap)?;
-                super::lidar::streamed_calibration(&file, VELODYNE_DATA_PORT)?
+                super::lidar::streamed_calibration(&file, DATA_PORT)?
             } else {
                 None
             }

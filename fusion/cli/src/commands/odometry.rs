@@ -7,7 +7,7 @@ use std::process::ExitCode;
 
 use anyhow::Context;
 use clap::Args;
-use hal::pcap::VELODYNE_DATA_PORT;
+use hal::velodyne::DATA_PORT;
 use serde::Serialize;
 
 use fusion::odometry::capture::odometry_from_pcap;
@@ -62,7 +62,7 @@ struct Summary {
 pub fn run(args: OdometryArgs) -> anyhow::Result<ExitCode> {
     let pcap = &args.input.pcap;
     // The capture odometry decodes HDL-64E S2 data packets on the data port only.
-    let capture = Capture::open(&args.input, ModelArg::Hdl64eS2, VELODYNE_DATA_PORT)?;
+    let capture = Capture::open(&args.input, ModelArg::Hdl64eS2, DATA_PORT)?;
     let calibration = format!("{} ({})", capture.calibration.source, capture.choice);
     log::info!("calibration: {calibration}");
     let config = OdometryConfig {
