@@ -18,8 +18,8 @@ use fusion::fuse::setup::setup_from_config;
 use fusion::fuse::store::RunDatabase;
 use fusion::fuse::{FusionRun, FLUSH_INTERVAL};
 use hal::pcap::PcapFile;
-use hal::velodyne::DATA_PORT;
 use hal::record::RunDir;
+use hal::velodyne::DATA_PORT;
 
 /// "passes: markers" histogram, e.g. `3 passes: 24 markers` (one keyframe per pass).
 fn keyframes_per_marker(fusion: &FusionRun) -> String {
