@@ -145,10 +145,7 @@ pub fn open_or_create(
         .history_size(1)
         .enable_safe_overflow(true)
         .open_or_create()
-        .map_err(|e| IpcError::Service {
-            service: name.to_owned(),
-            reason: format!("{e:?}"),
-        })
+        .map_err(|e| IpcError::service(name, e))
 }
 
 /// A subscriber of `<prefix>/clock/models` that keeps the latest sample.
@@ -211,13 +208,7 @@ impl ClockSubscriber {
                     self.samples += 1;
                 }
                 Ok(None) => return Ok(self.latest),
-                Err(e) => {
-                    return Err(IpcError::Receive {
-                        service: self.name.clone(),
-                        what: "receive",
-                        reason: format!("{e:?}"),
-                    })
-                }
+                Err(e) => return Err(IpcError::receive(&self.name, "receive", e)),
             }
         }
     }

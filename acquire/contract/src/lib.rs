@@ -31,27 +31,33 @@ pub use schema::{CameraFrameHeader, LidarBatchHeader, ServiceLayout};
 pub use status::StatusSubscriber;
 pub use subscriber::{CameraSubscriber, LidarSubscriber, SubscriberCounts, Wake};
 
+/// An error iceoryx2 returned, kept whole as the source of an [`IpcError`] (its own type,
+/// so a caller can still downcast it, and its own text).
+pub type Iceoryx2Error = Box<dyn std::error::Error + Send + Sync + 'static>;
+
 /// Why a service, port or node could not be set up or used.
 #[derive(Debug, thiserror::Error)]
 pub enum IpcError {
     /// A node or service name iceoryx2 does not accept.
-    #[error("iceoryx2 name {name:?}: {reason}")]
+    #[error("iceoryx2 name {name:?}: {source}")]
     Name {
         /// The name.
         name: String,
-        /// iceoryx2's reason.
-        reason: String,
+        /// iceoryx2's error.
+        #[source]
+        source: Iceoryx2Error,
     },
     /// The node could not be created.
     #[error("creating the iceoryx2 node: {0}")]
-    Node(String),
+    Node(#[source] Iceoryx2Error),
     /// A service could not be created or opened.
-    #[error("service {service}: {reason}")]
+    #[error("service {service}: {source}")]
     Service {
         /// The service's name.
         service: String,
-        /// iceoryx2's reason.
-        reason: String,
+        /// iceoryx2's error.
+        #[source]
+        source: Iceoryx2Error,
     },
     /// The service does not exist (yet): no publisher has created it.
     #[error(
@@ -59,24 +65,38 @@ pub enum IpcError {
     )]
     NotFound(String),
     /// A port (publisher, subscriber, notifier, listener) could not be created.
-    #[error("service {service}: creating the {port}: {reason}")]
+    #[error("service {service}: creating the {port}: {source}")]
     Port {
         /// The service's name.
         service: String,
         /// Which port.
         port: &'static str,
-        /// iceoryx2's reason.
-        reason: String,
+        /// iceoryx2's error.
+        #[source]
+        source: Iceoryx2Error,
     },
     /// Receiving or waiting failed.
-    #[error("service {service}: {what}: {reason}")]
+    #[error("service {service}: {what}: {source}")]
     Receive {
         /// The service's name.
         service: String,
         /// What was being done.
         what: &'static str,
-        /// iceoryx2's reason.
-        reason: String,
+        /// iceoryx2's error.
+        #[source]
+        source: Iceoryx2Error,
+    },
+    /// A LIDAR batch sample whose records do not parse (a publisher bug or a foreign
+    /// publisher on the service): counted as malformed by the subscriber.
+    #[error("service {service}: batch {batch}: {source}")]
+    MalformedBatch {
+        /// The service's name.
+        service: String,
+        /// The batch's sequence number.
+        batch: u64,
+        /// What is wrong with it.
+        #[source]
+        source: LidarBatchError,
     },
     /// `/dev/shm` cannot hold what the services reserve.
     #[error(
@@ -104,21 +124,46 @@ pub enum IpcError {
     },
     /// Dead nodes could not be listed.
     #[error("listing iceoryx2 nodes: {0}")]
-    List(String),
+    List(#[source] Iceoryx2Error),
 }
 
 impl IpcError {
     /// A port of `service` that iceoryx2 would not create.
-    pub fn port(service: &str, port: &'static str, e: impl std::fmt::Debug) -> IpcError {
+    pub fn port(
+        service: &str,
+        port: &'static str,
+        e: impl std::error::Error + Send + Sync + 'static,
+    ) -> IpcError {
         IpcError::Port {
             service: service.to_owned(),
             port,
-            reason: format!("{e:?}"),
+            source: Box::new(e),
+        }
+    }
+
+    /// A service iceoryx2 would not create or open.
+    pub fn service(service: &str, e: impl std::error::Error + Send + Sync + 'static) -> IpcError {
+        IpcError::Service {
+            service: service.to_owned(),
+            source: Box::new(e),
+        }
+    }
+
+    /// Receiving from or waiting on `service` failed while doing `what`.
+    pub fn receive(
+        service: &str,
+        what: &'static str,
+        e: impl std::error::Error + Send + Sync + 'static,
+    ) -> IpcError {
+        IpcError::Receive {
+            service: service.to_owned(),
+            what,
+            source: Box::new(e),
         }
     }
 
     /// A publish-subscribe service a subscriber could not open: [`IpcError::NotFound`] when
-    /// no daemon has created it (the usual case: fusion started first), else iceoryx2's reason.
+    /// no daemon has created it (the usual case: fusion started first), else iceoryx2's error.
     pub fn open(
         service: &str,
         e: iceoryx2::service::builder::publish_subscribe::PublishSubscribeOpenError,
@@ -126,10 +171,7 @@ impl IpcError {
         use iceoryx2::service::builder::publish_subscribe::PublishSubscribeOpenError;
         match e {
             PublishSubscribeOpenError::DoesNotExist => IpcError::NotFound(service.to_owned()),
-            e => IpcError::Service {
-                service: service.to_owned(),
-                reason: format!("{e:?}"),
-            },
+            e => IpcError::service(service, e),
         }
     }
 }

@@ -184,20 +184,20 @@ pub fn node(name: &str) -> Result<Node<IpcService>, crate::IpcError> {
     quiet_iceoryx2_logs();
     let node_name = NodeName::new(name).map_err(|e| crate::IpcError::Name {
         name: name.to_owned(),
-        reason: format!("{e:?}"),
+        source: Box::new(e),
     })?;
     NodeBuilder::new()
         .name(&node_name)
         .signal_handling_mode(SignalHandlingMode::Disabled)
         .create::<IpcService>()
-        .map_err(|e| crate::IpcError::Node(format!("{e:?}")))
+        .map_err(|e| crate::IpcError::Node(Box::new(e)))
 }
 
 /// A service name, checked.
 pub fn service_name(name: &str) -> Result<ServiceName, crate::IpcError> {
     ServiceName::new(name).map_err(|e| crate::IpcError::Name {
         name: name.to_owned(),
-        reason: format!("{e:?}"),
+        source: Box::new(e),
     })
 }
 

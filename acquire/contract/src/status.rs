@@ -114,13 +114,7 @@ impl StatusSubscriber {
                     self.samples += 1;
                 }
                 Ok(None) => break,
-                Err(e) => {
-                    return Err(IpcError::Receive {
-                        service: self.name.clone(),
-                        what: "receive",
-                        reason: format!("{e:?}"),
-                    })
-                }
+                Err(e) => return Err(IpcError::receive(&self.name, "receive", e)),
             }
         }
         Ok(self.latest_header.map(|h| (h, self.latest.as_slice())))

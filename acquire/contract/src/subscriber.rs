@@ -144,10 +144,7 @@ impl<H: std::fmt::Debug + ZeroCopySend + 'static> Topic<H> {
             .map_err(|e| match e {
                 // The daemon creates it just after the data service: not there yet.
                 EventOpenError::DoesNotExist => IpcError::NotFound(ready.clone()),
-                e => IpcError::Service {
-                    service: ready.clone(),
-                    reason: format!("{e:?}"),
-                },
+                e => IpcError::service(&ready, e),
             })?
             .listener_builder()
             .create()
@@ -206,12 +203,12 @@ impl<H: std::fmt::Debug + ZeroCopySend + 'static> Topic<H> {
         })
     }
 
-    fn receive_error(&self, what: &'static str, e: impl std::fmt::Debug) -> IpcError {
-        IpcError::Receive {
-            service: self.name.clone(),
-            what,
-            reason: format!("{e:?}"),
-        }
+    fn receive_error(
+        &self,
+        what: &'static str,
+        e: impl std::error::Error + Send + Sync + 'static,
+    ) -> IpcError {
+        IpcError::receive(&self.name, what, e)
     }
 }
 
@@ -268,10 +265,10 @@ impl LidarSubscriber {
             Ok(batch) => Ok(Some(f(&header, batch))),
             Err(e) => {
                 topic.counts.malformed += 1;
-                Err(IpcError::Receive {
+                Err(IpcError::MalformedBatch {
                     service: topic.name.clone(),
-                    what: "reading a batch",
-                    reason: format!("batch {}: {e}", header.batch_sequence),
+                    batch: header.batch_sequence,
+                    source: e,
                 })
             }
         }

@@ -47,6 +47,6 @@ pub fn remove_stale_nodes() -> Result<StaleCleanup, IpcError> {
         }
         CallbackProgression::Continue
     })
-    .map_err(|e| IpcError::List(format!("{e:?}")))?;
+    .map_err(|e| IpcError::List(Box::new(e)))?;
     Ok(report)
 }

@@ -244,10 +244,7 @@ fn pub_sub<H: std::fmt::Debug + ZeroCopySend>(
         .history_size(0)
         .enable_safe_overflow(true)
         .open_or_create()
-        .map_err(|e| IpcError::Service {
-            service: name.to_owned(),
-            reason: format!("{e:?}"),
-        })
+        .map_err(|e| IpcError::service(name, e))
 }
 
 fn notifier(
@@ -262,10 +259,7 @@ fn notifier(
         .max_notifiers(1)
         .max_listeners(layout.max_subscribers)
         .open_or_create()
-        .map_err(|e| IpcError::Service {
-            service: name.clone(),
-            reason: format!("{e:?}"),
-        })?;
+        .map_err(|e| IpcError::service(&name, e))?;
     service
         .notifier_builder()
         .create()

@@ -52,10 +52,7 @@ impl StatusPublisher {
             .history_size(1)
             .enable_safe_overflow(true)
             .open_or_create()
-            .map_err(|e| IpcError::Service {
-                service: name.to_owned(),
-                reason: format!("{e:?}"),
-            })?;
+            .map_err(|e| IpcError::service(name, e))?;
         let publisher = service
             .publisher_builder()
             .initial_max_slice_len(MAX_STATUS_BYTES)

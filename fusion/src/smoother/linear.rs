@@ -26,8 +26,12 @@ pub enum LinearError {
     /// without a prior: the gauge is free).
     #[error("the linear system is not positive definite (an unconstrained variable, or no prior to fix the gauge)")]
     Indefinite,
+    /// The sparse Cholesky's symbolic analysis failed (an index overflow, memory).
     #[error("sparse factorization failed: {0}")]
-    Faer(String),
+    Faer(#[source] faer::sparse::FaerError),
+    /// The AMD fill-reducing ordering of a refactorized block failed.
+    #[error("AMD ordering failed: {0}")]
+    Ordering(#[source] faer::sparse::FaerError),
     /// A factor's linearization was asked for before it was computed (a smoother bug).
     #[error("factor {0} has no linearization to factor")]
     Unlinearized(usize),
@@ -275,7 +279,7 @@ impl Cholesky {
             ord,
             CholeskySymbolicParams::default(),
         )
-        .map_err(|e| LinearError::Faer(format!("{e:?}")))?;
+        .map_err(LinearError::Faer)?;
         let scratch = symbolic
             .factorize_numeric_llt_scratch::<f64>(Par::Seq, Default::default())
             .or(symbolic.solve_in_place_scratch::<f64>(3, Par::Seq));

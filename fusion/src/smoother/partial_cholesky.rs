@@ -459,7 +459,7 @@ impl Schur {
                 Default::default(),
                 faer::dyn_stack::MemStack::new(&mut buf),
             )
-            .map_err(|e| LinearError::Faer(format!("AMD ordering: {e:?}")))?;
+            .map_err(LinearError::Ordering)?;
         }
         let mut is_last = vec![false; m];
         for l in last {
