@@ -53,15 +53,15 @@ impl RunSnapshot {
             calibration_source: "bundled".to_owned(),
             ..LidarRecord::default()
         };
-        let mut used_calibration = Calibration::builtin_hdl64e_s2();
+        // The calibration live fusion decodes this run with (the rule is rig's: the file, else
+        // the model's bundled default; the unit's streamed block is only known once recorded,
+        // and is compared with this one at stop).
+        let model = rig::velodyne_model(config.lidar.model);
+        let (used_calibration, _) =
+            rig::calibration(model, config.lidar.calibration.as_deref(), None)
+                .map_err(|e| io::Error::new(io::ErrorKind::InvalidData, e))?;
         if let Some(source) = &config.lidar.calibration {
             let bytes = fs::read(source).map_err(|e| annotate(source, "reading", e))?;
-            used_calibration = Calibration::load(source).map_err(|e| {
-                io::Error::new(
-                    io::ErrorKind::InvalidData,
-                    format!("{}: {e}", source.display()),
-                )
-            })?;
             let name = source
                 .file_name()
                 .map_or_else(|| "calibration".into(), |n| n.to_owned());
