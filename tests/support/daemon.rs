@@ -24,6 +24,7 @@ pub fn free_port() -> u16 {
 
 /// A daemon process, killed on drop if it still runs.
 pub struct Daemon {
+    /// The `truthcart acquire` process (its pid is what the signal tests send to).
     pub child: Child,
     /// Its control socket.
     pub socket: PathBuf,

@@ -76,16 +76,20 @@ struct MessageHeaders {
 
 impl MessageHeaders {
     fn new(batch: usize) -> MessageHeaders {
-        // SAFETY: mmsghdr, iovec and sockaddr_in are plain C structs for which all-zero bytes
-        // (null pointers, zero lengths) are valid values.
         MessageHeaders {
             headers: (0..batch)
+                // SAFETY: mmsghdr is a plain C struct (pointers, lengths, flags) for which
+                // all-zero bytes (null pointers, zero lengths) are a valid value.
                 .map(|_| unsafe { mem::zeroed::<libc::mmsghdr>() })
                 .collect(),
             iovecs: (0..batch)
+                // SAFETY: iovec is a plain C struct (a pointer and a length); all-zero bytes
+                // (a null, empty buffer) are a valid value.
                 .map(|_| unsafe { mem::zeroed::<libc::iovec>() })
                 .collect(),
             names: (0..batch)
+                // SAFETY: sockaddr_in is a plain C struct of integers; all-zero bytes are a
+                // valid value (AF_UNSPEC, address 0.0.0.0, port 0).
                 .map(|_| unsafe { mem::zeroed::<libc::sockaddr_in>() })
                 .collect(),
             controls: vec![ControlBuffer([0; CONTROL_BUFFER_BYTES]); batch],

@@ -17,7 +17,7 @@
 //! identity, and its wait compares the word with the expected value inside the kernel, which
 //! closes the window between "announced sleep" and "asleep".
 //!
-//! No lost wake-up (the word's states are [`IDLE`], [`SLEEPING`], [`INTERRUPTED`]):
+//! No lost wake-up (the word's states are `IDLE`, `SLEEPING`, `INTERRUPTED`):
 //!
 //! ```text
 //!  consumer                                   receive thread

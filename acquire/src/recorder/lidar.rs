@@ -17,7 +17,7 @@
 //! Waiting is event-driven: with the ring empty the thread sleeps in
 //! [`PacketConsumer::pop_timeout`], woken by the receive thread's push (so a datagram at 1x is
 //! published as soon as it lands, and an idle thread costs nothing), or by a command or the
-//! shutdown ([`Waker::interrupt`] after each send). The sleep is bounded by [`IDLE_WAIT`],
+//! shutdown ([`Waker::interrupt`] after each send). The sleep is bounded by `IDLE_WAIT`,
 //! so the heartbeat the watchdog reads advances even when nothing arrives.
 
 use std::net::{Ipv4Addr, SocketAddrV4};
@@ -167,7 +167,7 @@ impl LidarWriter {
     }
 
     /// Laps of the thread's loop so far: it advances at least every 50 ms while the thread
-    /// is alive and not stuck (a lap sleeps at most [`IDLE_WAIT`], 25 ms; what the watchdog
+    /// is alive and not stuck (a lap sleeps at most `IDLE_WAIT`, 25 ms; what the watchdog
     /// looks at).
     pub fn heartbeat(&self) -> u64 {
         self.heartbeat.load(Ordering::Relaxed)

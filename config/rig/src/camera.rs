@@ -72,9 +72,11 @@ mod tests {
 
     #[test]
     fn the_head_follows_the_configuration() {
-        let mut camera = CameraConfig::default();
-        camera.bayer_order = BayerOrder::Gbrg;
-        camera.sensor_buffer_index = [5, 4, 3, 2, 1, 0];
+        let camera = CameraConfig {
+            bayer_order: BayerOrder::Gbrg,
+            sensor_buffer_index: [5, 4, 3, 2, 1, 0],
+            ..CameraConfig::default()
+        };
         let s1 = camera.sensors.get(SensorId::S1).clone();
         let head = head_model(&camera, s1.width / 2, s1.height / 2);
         assert_eq!(head.bayer, BayerPattern::Gbrg);

@@ -412,8 +412,8 @@ mod tests {
         assert_eq!((row.t_exposure_s, row.t_arrival_s), (10.5, 10.52));
         assert_eq!(row.centre, [1.0, 2.0, 3.0]);
         let q = quaternion_xyzw(&r);
-        for k in 0..4 {
-            assert!((row.rotation_xyzw[k] - q[k]).abs() < 1e-9);
+        for (got, want) in row.rotation_xyzw.iter().zip(q) {
+            assert!((got - want).abs() < 1e-9);
         }
         std::fs::write(&path, "frame,sequence,sensor\n1,2,c9,0\n").expect("write");
         let e = read_camera_frames(&path).expect_err("bad sensor");

@@ -1,5 +1,5 @@
 //! SIGTERM/SIGINT for a subscriber process (`truthcart ipc listen`, fusion): iceoryx2's own
-//! handling is disabled on every node ([`super::schema::node`]), so the process takes the
+//! handling is disabled on every node ([`contract::schema::node`]), so the process takes the
 //! signals itself, the daemon's way: blocked in every thread, taken by one `sigwait` thread
 //! that raises a flag the loops look at between waits (each wait has a deadline).
 
