@@ -187,7 +187,9 @@ impl FramePoseRow {
 /// A frame's row together with its geo-tag (a join of `frames` and `frame_poses`).
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub struct TaggedFrame {
+    /// The sensor image (`frames`).
     pub frame: FrameRow,
+    /// Its geo-tag from the requested [`Source`] (`frame_poses`).
     pub pose: FramePoseRow,
 }
 
@@ -290,6 +292,7 @@ impl GapKind {
 /// A stretch of the run that lacks data (`gaps` table).
 #[derive(Debug, Clone, PartialEq, Eq)]
 pub struct GapRow {
+    /// Which data is missing (or that a clock jumped).
     pub kind: GapKind,
     /// Host-timeline start, ns.
     pub t_start_ns: u64,
@@ -303,7 +306,10 @@ pub struct GapRow {
 /// [`super::Database::write_final`] in one transaction.
 #[derive(Debug, Clone, Default, PartialEq)]
 pub struct FinalEstimate {
+    /// The batch geo-tag of every sensor image (the `final` rows of `frame_poses`).
     pub frame_poses: Vec<FramePoseRow>,
+    /// The batch platform trajectory in E (the `final` rows of `platform_poses`).
     pub platform_poses: Vec<PlatformPoseRow>,
+    /// The batch estimate of every marker in E (the `final` rows of `landmark_estimates`).
     pub landmarks: Vec<LandmarkEstimateRow>,
 }

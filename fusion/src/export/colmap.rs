@@ -33,8 +33,11 @@ pub fn image_name(sensor: u8, frame_id: u64) -> String {
 /// What was written.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
 pub struct ColmapSummary {
+    /// Cameras in `cameras.txt`: one per `intrinsics` row.
     pub cameras: usize,
+    /// Images in `images.txt`: one per geo-tagged sensor image.
     pub images: usize,
+    /// 3D points in `points3D.txt`: one per landmark with an estimated or surveyed position.
     pub points: usize,
 }
 

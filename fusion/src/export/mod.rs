@@ -17,23 +17,34 @@ use crate::database::{Database, DatabaseError, Source};
 /// A failure exporting a run.
 #[derive(Debug, thiserror::Error)]
 pub enum ExportError {
+    /// Reading the run's database failed.
     #[error(transparent)]
     Database(#[from] DatabaseError),
     /// An output file could not be written.
     #[error("cannot write {}: {source}", path.display())]
     Write {
+        /// The output file.
         path: PathBuf,
+        /// The I/O error creating or writing it.
         #[source]
         source: std::io::Error,
     },
     /// The database lacks something the format needs.
     #[error("the database {}: {detail}", path.display())]
-    Incomplete { path: PathBuf, detail: String },
+    Incomplete {
+        /// The database file (or the run's frame store directory, when that cannot be opened).
+        path: PathBuf,
+        /// What is missing or unreadable.
+        detail: String,
+    },
     /// A sensor image could not be cut out of the frame store.
     #[error("image of frame {frame_id} sensor s{sensor}: {detail}")]
     Image {
+        /// The run's camera frame number.
         frame_id: u64,
+        /// The sensor, 0..5.
         sensor: u8,
+        /// What failed: the record lookup, its CRC, the decode or the JPEG encode.
         detail: String,
     },
 }

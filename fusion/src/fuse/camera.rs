@@ -28,8 +28,11 @@ pub struct Sighting {
 /// Why a frame's markers could not be searched (counted; the frame is still tagged).
 #[derive(Debug, thiserror::Error)]
 pub enum CameraFrontError {
+    /// The decode parameters are invalid, or a sensor image could not be decoded from its
+    /// frame (bad layout; a missing, corrupt or wrongly sized JPEG Bayer plane).
     #[error(transparent)]
     Decode(#[from] DecodeError),
+    /// The marker detector could not be built, or failed on the image or a detection.
     #[error(transparent)]
     Marker(#[from] MarkerError),
 }

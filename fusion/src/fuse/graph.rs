@@ -26,10 +26,13 @@ use crate::smoother::se2::{Point2, Pose2};
 /// Why the graph refused an addition.
 #[derive(Debug, thiserror::Error)]
 pub enum GraphError {
+    /// A factor could not be built (its keys or noise do not fit its measurement).
     #[error(transparent)]
     Factor(#[from] FactorError),
+    /// A sigma or a registration covariance cannot serve as a noise model.
     #[error(transparent)]
     Noise(#[from] NoiseError),
+    /// The smoother's update or the final batch solve failed.
     #[error(transparent)]
     Solve(#[from] SolveError),
 }
@@ -37,8 +40,9 @@ pub enum GraphError {
 /// Noise and policy of the graph (from the config's `[noise]` and `[markers]`).
 #[derive(Debug, Clone)]
 pub struct GraphConfig {
-    /// The start pose prior and its sigmas (x, y, theta).
+    /// The start pose prior: the platform's pose in E at the first scan.
     pub start: Pose2,
+    /// Sigmas of the start pose prior (x m, y m, theta rad).
     pub start_sigmas: [f64; 3],
     /// Fallback between-factor sigmas when a registration has no usable covariance.
     pub odometry_sigmas: [f64; 3],
@@ -61,12 +65,16 @@ pub struct GraphConfig {
 pub struct KeyframeFactor {
     /// Keyframe time on the LIDAR timeline, microseconds.
     pub t_us: f64,
+    /// The marker's dictionary ID (the landmark's key).
     pub marker: u32,
-    /// Bearing and range from the platform origin at `t_us`.
+    /// Bearing of the marker from the platform origin at `t_us`, radians in the platform
+    /// frame P, CCW from its +x.
     pub bearing_rad: f64,
+    /// Range of the marker from the platform origin at `t_us`, metres.
     pub range_m: f64,
-    /// Sigmas of bearing (rad) and range (m).
+    /// Sigma of the bearing, radians.
     pub sigma_bearing_rad: f64,
+    /// Sigma of the range, metres.
     pub sigma_range_m: f64,
 }
 
@@ -74,7 +82,10 @@ pub struct KeyframeFactor {
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub enum KeyframeOutcome {
     /// Added to the graph at pose `pose` (its id).
-    Added { pose: u64 },
+    Added {
+        /// The pose the factor attaches to (the scan pose nearest the keyframe's time).
+        pose: u64,
+    },
     /// The marker is not in the survey and unknown ids are ignored.
     UnknownIgnored,
 }

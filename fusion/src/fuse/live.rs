@@ -24,14 +24,24 @@ const OPEN_TIMEOUT: Duration = Duration::from_secs(60);
 /// Why live fusion stopped with an error.
 #[derive(Debug, thiserror::Error)]
 pub enum LiveError {
+    /// Opening, or reading from, the daemon's iceoryx2 services failed.
     #[error(transparent)]
     Ipc(#[from] IpcError),
+    /// The run itself failed (graph, camera front end, LIDAR model).
     #[error(transparent)]
     Fuse(#[from] FuseError),
+    /// Creating or writing the run's database failed.
     #[error("database: {0}")]
     Database(#[from] crate::database::DatabaseError),
+    /// The daemon's control socket could not be used.
     #[error("the daemon's control socket {path}: {reason}")]
-    Control { path: PathBuf, reason: String },
+    Control {
+        /// The control socket.
+        path: PathBuf,
+        /// What went wrong with the request.
+        reason: String,
+    },
+    /// Writing the `ready` file or starting the worker thread failed, or the worker panicked.
     #[error("{0}")]
     Io(#[from] std::io::Error),
 }
@@ -39,13 +49,22 @@ pub enum LiveError {
 /// How the live run went.
 #[derive(Debug, Clone, Default)]
 pub struct LiveReport {
+    /// The run directory the daemon recorded to (the database is in it); `None` if the
+    /// daemon never recorded while fusion listened.
     pub run_dir: Option<PathBuf>,
+    /// LIDAR datagrams handed to the fusion (malformed and truncated ones left out).
     pub datagrams: u64,
+    /// Camera frames handed to the fusion (frames with an unknown video mode left out).
     pub frames: u64,
+    /// What the LIDAR subscriber received and lost.
     pub lidar: SubscriberCounts,
+    /// What the camera subscriber received and lost.
     pub camera: SubscriberCounts,
+    /// The end-of-run pass's figures.
     pub finish: FinishReport,
+    /// Time spent writing the database, seconds (0 if none was written).
     pub database_s: f64,
+    /// What ended the run: `"signal"`, `"publisher gone"` or `"recording stopped"`.
     pub stopped_by: &'static str,
 }
 

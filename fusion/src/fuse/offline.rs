@@ -13,10 +13,13 @@ use super::run::{FuseError, FusionRun};
 /// Why a run directory could not be fed.
 #[derive(Debug, thiserror::Error)]
 pub enum OfflineError {
+    /// `lidar.pcap` could not be opened or read.
     #[error(transparent)]
     Pcap(#[from] PcapReadError),
+    /// The frame store in `camera/` could not be opened.
     #[error("camera frame store: {0}")]
     FrameStore(#[from] FrameStoreError),
+    /// The run failed on an input.
     #[error(transparent)]
     Fuse(#[from] FuseError),
 }
@@ -24,7 +27,9 @@ pub enum OfflineError {
 /// What was fed.
 #[derive(Debug, Clone, Copy, Default, PartialEq, Eq)]
 pub struct OfflineStats {
+    /// Datagrams to the LIDAR's data port fed from `lidar.pcap`.
     pub datagrams: u64,
+    /// Camera frames fed from the frame store (damaged records not counted).
     pub frames: u64,
     /// Frame records whose checksum failed (skipped).
     pub damaged_frames: u64,

@@ -24,20 +24,27 @@ use super::survey::{positions, read_survey, SurveyedMarker};
 /// Why the configuration does not make a fusion run.
 #[derive(Debug, thiserror::Error)]
 pub enum SetupError {
+    /// The configured LIDAR calibration file could not be read or parsed.
     #[error("lidar.calibration {path}: {source}")]
     Calibration {
+        /// The calibration file, resolved against the config file's directory.
         path: PathBuf,
+        /// What is wrong with it.
         source: hal::velodyne::CalibrationError,
     },
+    /// The landmark survey (`markers.landmarks`) could not be read or parsed.
     #[error("markers.landmarks: {0}")]
     Survey(#[from] super::survey::SurveyError),
+    /// The camera front end could not be built (decode parameters, marker detector).
     #[error(transparent)]
     Camera(#[from] super::camera::CameraFrontError),
 }
 
 /// The setup, plus the survey as read (for the database's landmarks table).
 pub struct Setup {
+    /// Everything a [`super::FusionRun`] is built from.
     pub fuse: FuseSetup,
+    /// The landmark survey, in file order (empty without `markers.landmarks`).
     pub survey: Vec<SurveyedMarker>,
 }
 

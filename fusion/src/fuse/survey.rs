@@ -9,8 +9,11 @@ use crate::smoother::se2::Point2;
 /// A surveyed marker.
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub struct SurveyedMarker {
+    /// The marker's dictionary ID.
     pub id: u32,
+    /// x of the marker centre in the environment frame E, metres.
     pub x_m: f64,
+    /// y of the marker centre in the environment frame E, metres.
     pub y_m: f64,
     /// Height of the marker centre, when surveyed.
     pub z_m: Option<f64>,
@@ -19,15 +22,22 @@ pub struct SurveyedMarker {
 /// Why a survey could not be read.
 #[derive(Debug, thiserror::Error)]
 pub enum SurveyError {
+    /// The file could not be read.
     #[error("{path}: {source}")]
     Io {
+        /// The survey file.
         path: String,
+        /// The read error.
         source: std::io::Error,
     },
+    /// A line is not `id,x,y[,z]` (or repeats an id).
     #[error("{path}:{line}: {message}")]
     Line {
+        /// The survey file (or whatever `origin` named the text).
         path: String,
+        /// The line number, from 1.
         line: usize,
+        /// What is wrong with the line.
         message: String,
     },
 }

@@ -213,11 +213,11 @@ impl VoxelMap {
     }
 }
 
-/// The least-squares plane through `points`, if they are planar (see [`PLANARITY_RATIO`]).
+/// The least-squares plane through `points`, if they are planar (see `PLANARITY_RATIO`).
 ///
 /// Fitted twice: a voxel neighbourhood at an edge (floor and wall) holds two planes, and
 /// the first fit leans between them; the second keeps only the points within
-/// [`PLANE_INLIER_M`] of the first and so settles on the dominant surface.
+/// `PLANE_INLIER_M` of the first and so settles on the dominant surface.
 pub fn fit_plane(points: &[Point3<f64>]) -> Option<Plane> {
     let first = pca_plane(points.iter())?;
     let inliers = points

@@ -13,14 +13,19 @@ use super::linear::{Cholesky, LinearError, NormalEquations, Ordering};
 /// Why optimization could not run.
 #[derive(Debug, Clone, PartialEq, thiserror::Error)]
 pub enum SolveError {
+    /// A factor uses a variable that has no value.
     #[error(transparent)]
     MissingKey(#[from] MissingKey),
+    /// The linear system of an iteration could not be factorized or solved.
     #[error(transparent)]
     Linear(#[from] LinearError),
+    /// There is nothing to solve for: no variables (or, for the smoother, no pose yet).
     #[error("the graph has no variables")]
     Empty,
+    /// An incremental update brought a value for a variable the smoother already has.
     #[error("variable {0} is already in the smoother")]
     Duplicate(super::factor::Key),
+    /// A covariance was asked for a variable the graph does not have.
     #[error("no variable {0}")]
     UnknownKey(super::factor::Key),
 }
@@ -28,13 +33,22 @@ pub enum SolveError {
 /// Levenberg-Marquardt parameters (defaults: GTSAM's `LevenbergMarquardtParams`).
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub struct LmParams {
+    /// Most iterations (linearizations) before stopping unconverged.
     pub max_iterations: usize,
+    /// Converged when an accepted step lowers the error by at most this fraction of it.
     pub relative_error_tol: f64,
+    /// Converged when an accepted step lowers the error by at most this much.
     pub absolute_error_tol: f64,
+    /// The damping λ of the first iteration.
     pub lambda_initial: f64,
+    /// λ is divided by this after an accepted step, multiplied by it after a rejected one.
     pub lambda_factor: f64,
+    /// An iteration that must raise λ to this without an accepted step ends the solve.
     pub lambda_upper_bound: f64,
+    /// λ is never lowered below this.
     pub lambda_lower_bound: f64,
+    /// A step is accepted when the actual error decrease exceeds this fraction of the
+    /// decrease the linearized model predicted.
     pub min_model_fidelity: f64,
 }
 
@@ -56,9 +70,13 @@ impl Default for LmParams {
 /// The outcome of an optimization.
 #[derive(Debug, Clone, PartialEq)]
 pub struct SolveReport {
+    /// The estimate the solve ended at.
     pub values: Values,
+    /// The graph's error `0.5 Σ ‖R e‖²` at the initial values.
     pub initial_error: f64,
+    /// The graph's error at `values`.
     pub final_error: f64,
+    /// Iterations run (linearizations, whether or not their step was accepted).
     pub iterations: usize,
 }
 

@@ -14,7 +14,11 @@ use super::se2::{wrap_angle, Point2, Pose2};
 /// A variable's name: a pose `x_i` (one per LIDAR scan) or a landmark `l_j` (one per marker ID).
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Hash, PartialOrd, Ord)]
 pub enum Key {
+    /// Platform pose `x_i`: in a run, `i` numbers the scan poses from 0 (in a graph file,
+    /// the file's pose id).
     Pose(u64),
+    /// Landmark `l_j`: in a run, `j` is the ArUco marker's dictionary ID (in a graph file,
+    /// the file's landmark id).
     Landmark(u64),
 }
 
@@ -40,7 +44,9 @@ impl std::fmt::Display for Key {
 /// One variable's value.
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub enum Value {
+    /// The value of a [`Key::Pose`]: the platform pose in the world (environment) frame.
     Pose(Pose2),
+    /// The value of a [`Key::Landmark`]: the marker centre in the world frame, metres.
     Point(Point2),
 }
 
@@ -192,7 +198,12 @@ pub enum Measurement {
     /// The motion from the first pose to the second, in the first pose's frame (odometry).
     BetweenPose2(Pose2),
     /// Bearing (rad, in the pose frame, CCW from its +x) and range (m) from a pose to a landmark.
-    BearingRange { bearing: f64, range: f64 },
+    BearingRange {
+        /// Bearing, radians, in the pose frame, CCW from its +x.
+        bearing: f64,
+        /// Range, metres.
+        range: f64,
+    },
     /// A landmark's position in the pose's frame (g2o's EDGE_SE2_XY).
     PosePoint(Point2),
 }
@@ -211,8 +222,12 @@ pub struct Factor {
 /// used part is `dim x keys[k].dim()`.
 #[derive(Debug, Clone, Copy)]
 pub struct Linearized {
+    /// Residual dimension: the rows used in `residual` and in each block of `jacobians`.
     pub dim: usize,
+    /// The whitened residual `b = R e` (IRLS-scaled for a robust model); first `dim` used.
     pub residual: [f64; 3],
+    /// The whitened Jacobian block of each key, in [`Factor::keys`] order: `dim` rows by that
+    /// key's [`Key::dim`] columns (the second block is unused for a unary factor).
     pub jacobians: [Matrix3<f64>; 2],
 }
 

@@ -7,14 +7,18 @@ use super::linear::NormalEquations;
 #[derive(Debug, Clone, PartialEq, thiserror::Error)]
 #[error("factor {factor} uses {key}, which has no value")]
 pub struct MissingKey {
+    /// The factor's index in the graph (for the smoother: among every factor it was given).
     pub factor: usize,
+    /// The variable it uses that has no value.
     pub key: Key,
 }
 
 /// A nonlinear factor graph with its initial estimate (GTSAM's NonlinearFactorGraph + Values).
 #[derive(Debug, Clone, Default, PartialEq)]
 pub struct FactorGraph {
+    /// The factors, in the order they were added.
     pub factors: Vec<Factor>,
+    /// The initial estimate of every variable (the solvers' starting point).
     pub initial: Values,
 }
 
@@ -87,7 +91,9 @@ pub(crate) fn pattern(factors: &[Factor], values: &Values) -> Result<NormalEquat
 /// One incremental update: the variables first seen in it and the factors added with them.
 #[derive(Debug, Clone, Default)]
 pub struct Step {
+    /// The factors of the update, in graph order.
     pub factors: Vec<Factor>,
+    /// Initial values of the variables first seen in the update.
     pub values: Values,
 }
 

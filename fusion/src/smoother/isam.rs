@@ -79,6 +79,7 @@ impl Default for IsamParams {
 /// Counters of what the smoother did (for benchmarks and tests).
 #[derive(Debug, Clone, Copy, Default, PartialEq, Eq)]
 pub struct IsamStats {
+    /// Accepted calls of [`Isam::update`].
     pub updates: usize,
     /// Updates taken by the O(1) odometry path.
     pub odometry_steps: usize,
@@ -88,6 +89,8 @@ pub struct IsamStats {
     pub symbolic_factorizations: usize,
     /// Refactorizations that reordered the whole factor.
     pub amd_orderings: usize,
+    /// Variables relinearized (their delta folded into the linearization point), summed over
+    /// relinearization checks.
     pub relinearized_variables: usize,
     /// Variables whose factor columns were recomputed, summed over refactorizations.
     pub refactored_variables: usize,

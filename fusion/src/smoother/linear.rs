@@ -26,6 +26,7 @@ pub enum LinearError {
     /// without a prior: the gauge is free).
     #[error("the linear system is not positive definite (an unconstrained variable, or no prior to fix the gauge)")]
     Indefinite,
+    /// faer's symbolic factorization or AMD ordering failed (its error, formatted).
     #[error("sparse factorization failed: {0}")]
     Faer(String),
     /// A factor's linearization was asked for before it was computed (a smoother bug).

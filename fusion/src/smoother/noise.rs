@@ -13,10 +13,19 @@ use thiserror::Error;
 /// Why a matrix cannot serve as a noise model.
 #[derive(Debug, Error, Clone, PartialEq)]
 pub enum NoiseError {
+    /// The matrix has no Cholesky factorisation.
     #[error("{what} matrix is not positive definite")]
-    NotPositiveDefinite { what: &'static str },
+    NotPositiveDefinite {
+        /// Which matrix it was given as: `"information"` or `"covariance"`.
+        what: &'static str,
+    },
+    /// The matrix holds a NaN or an infinity.
     #[error("{what} matrix has a non-finite entry")]
-    NotFinite { what: &'static str },
+    NotFinite {
+        /// Which matrix it was given as: `"information"` or `"covariance"`.
+        what: &'static str,
+    },
+    /// A standard deviation (the one given) that is zero, negative, NaN or infinite.
     #[error("sigma {0} is not a positive finite number")]
     BadSigma(f64),
 }
@@ -25,9 +34,15 @@ pub enum NoiseError {
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub enum Robust {
     /// Quadratic within `k`, linear beyond (GTSAM's default k = 1.345).
-    Huber { k: f64 },
+    Huber {
+        /// The threshold, whitened sigmas.
+        k: f64,
+    },
     /// `k²/2 · ln(1 + x²/k²)`: outliers barely pull at all.
-    Cauchy { k: f64 },
+    Cauchy {
+        /// The scale, whitened sigmas.
+        k: f64,
+    },
 }
 
 impl Robust {

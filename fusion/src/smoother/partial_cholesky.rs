@@ -33,6 +33,7 @@ pub struct LinearFactors<'a> {
     pub lins: &'a [Option<Linearized>],
     /// Variable indices of each factor (the first `arity` are used).
     pub vars: &'a [[usize; 2]],
+    /// Number of variables of each factor: 1 (a prior) or 2.
     pub arity: &'a [usize],
     /// Factors touching each variable.
     pub var_factors: &'a [Vec<usize>],

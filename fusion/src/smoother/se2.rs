@@ -22,7 +22,9 @@ pub use hal::frames::wrap_angle;
 /// pose's own frame into the world frame.
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub struct Pose2 {
+    /// Translation along the world's x, metres.
     pub x: f64,
+    /// Translation along the world's y, metres.
     pub y: f64,
     /// Heading, radians, kept in (-π, π].
     pub theta: f64,

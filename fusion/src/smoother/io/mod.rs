@@ -21,8 +21,12 @@ use super::noise::NoiseModel;
 /// A graph file format.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
 pub enum Format {
+    /// g2o's 2D format (`VERTEX_SE2`, `VERTEX_XY`, `EDGE_SE2`, `EDGE_SE2_XY`; see [`g2o`]).
     G2o,
+    /// GTSAM's 2D dataset format, as `gtsam.load2D` reads it (see [`gtsam`]).
     Gtsam,
+    /// truthcart's own format, which the fusion process writes for every run (see
+    /// [`truthcart`]).
     Truthcart,
 }
 
@@ -39,16 +43,23 @@ impl std::fmt::Display for Format {
 /// A graph file cannot be read or written.
 #[derive(Debug, thiserror::Error)]
 pub enum GraphFileError {
+    /// The file could not be read.
     #[error("{}: {source}", path.display())]
     Io {
+        /// The graph file.
         path: PathBuf,
+        /// The I/O error.
         #[source]
         source: std::io::Error,
     },
+    /// A line is malformed (unknown variable, wrong field count, a bad number...).
     #[error("{}:{line}: {message}", path.display())]
     Line {
+        /// The graph file (or whatever the parsed text was named).
         path: PathBuf,
+        /// The line number, from 1.
         line: usize,
+        /// The line's tag and what is wrong with it.
         message: String,
     },
 }
