@@ -3,6 +3,9 @@
 //! emitter), then parsed, decoded and checked: colours come back, an ArUco marker on sensor
 //! s1 is found, damage gives typed errors, rectification undoes distortion.
 
+// test code: a panic is the failure report (the helpers only build OpenCV test scenes)
+#![allow(clippy::unwrap_used)]
+
 use fusion::camera::encode::{encode_frame, mosaic_from_bgr, planes_from_mosaic};
 use fusion::camera::{BayerPattern, DecodeParams, Decoder, Intrinsics, Rectifier, RectifierCache};
 use hal::ladybug::frame::{self, Frame, ImageInfo, Repr};

@@ -176,26 +176,32 @@ fn sample() -> Sample {
 }
 
 fn write(path: &Path, s: &Sample) -> Database {
-    let mut db = Database::create(path, &run_info()).unwrap();
+    let mut db = Database::create(path, &run_info()).expect("create the database");
     for i in &s.intrinsics {
-        db.insert_intrinsics(i).unwrap();
+        db.insert_intrinsics(i).expect("insert an intrinsics row");
     }
     for r in &s.sensors {
-        db.insert_sensor(r).unwrap();
+        db.insert_sensor(r).expect("insert a sensor row");
     }
     // Two batches, as the fusion writes them every second or so.
     let (f1, f2) = s.frames.split_at(5);
-    db.insert_frames(f1).unwrap();
-    db.insert_frames(f2).unwrap();
-    db.insert_frame_poses(&s.online).unwrap();
-    db.upsert_platform_poses(&s.platform).unwrap();
-    db.upsert_landmarks(&s.landmarks).unwrap();
-    db.upsert_landmark_estimates(&s.estimates).unwrap();
-    db.insert_keyframes(&s.keyframes).unwrap();
+    db.insert_frames(f1).expect("insert the first frame batch");
+    db.insert_frames(f2).expect("insert the second frame batch");
+    db.insert_frame_poses(&s.online)
+        .expect("insert the online frame poses");
+    db.upsert_platform_poses(&s.platform)
+        .expect("insert the platform poses");
+    db.upsert_landmarks(&s.landmarks)
+        .expect("insert the landmarks");
+    db.upsert_landmark_estimates(&s.estimates)
+        .expect("insert the landmark estimates");
+    db.insert_keyframes(&s.keyframes)
+        .expect("insert the keyframes");
     for g in &s.gaps {
-        db.insert_gap(g).unwrap();
+        db.insert_gap(g).expect("insert a gap");
     }
-    db.set_meta("lidar_packets_dropped", "0").unwrap();
+    db.set_meta("lidar_packets_dropped", "0")
+        .expect("set a run_meta key");
     db
 }
 
@@ -356,7 +362,12 @@ fn another_schema_version_is_refused() {
 }
 
 fn final_estimate(s: &Sample, offset: f64) -> FinalEstimate {
-    let sensor = |id: u8| s.sensors.iter().find(|r| r.sensor == id).unwrap();
+    let sensor = |id: u8| {
+        s.sensors
+            .iter()
+            .find(|r| r.sensor == id)
+            .expect("the sample has a row for every sensor")
+    };
     FinalEstimate {
         frame_poses: s
             .frames

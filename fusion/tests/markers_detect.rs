@@ -2,6 +2,9 @@
 //! markers pasted at known places (turned by quarter turns), and one warped by a known
 //! homography, each corner checked to half a pixel.
 
+// test code: a panic is the failure report (the helpers only build OpenCV test scenes)
+#![allow(clippy::unwrap_used)]
+
 use config::ArucoDictionary;
 use fusion::markers::{opencv_dictionary, DetectedMarker, MarkerDetector, MarkerError};
 use opencv::aruco::{self, PREDEFINED_DICTIONARY_NAME};

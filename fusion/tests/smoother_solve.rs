@@ -64,9 +64,9 @@ fn synthetic_loop(seed: u64) -> FactorGraph {
         Factor::prior_pose2(
             0,
             truth[0],
-            NoiseModel::from_sigmas(&[0.01, 0.01, 0.005]).unwrap(),
+            NoiseModel::from_sigmas(&[0.01, 0.01, 0.005]).expect("positive sigmas"),
         )
-        .unwrap(),
+        .expect("a pose prior"),
     );
     g.initial.insert_pose(0, truth[0]);
     let mut dead = truth[0];
@@ -82,9 +82,9 @@ fn synthetic_loop(seed: u64) -> FactorGraph {
                 i as u64 - 1,
                 i as u64,
                 z,
-                NoiseModel::from_sigmas(&odo_sigma).unwrap(),
+                NoiseModel::from_sigmas(&odo_sigma).expect("positive sigmas"),
             )
-            .unwrap(),
+            .expect("a between factor"),
         );
         dead = dead.compose(&z);
         g.initial.insert_pose(i as u64, dead);
@@ -98,9 +98,9 @@ fn synthetic_loop(seed: u64) -> FactorGraph {
                         j as u64,
                         bz,
                         rz,
-                        NoiseModel::from_sigmas(&br_sigma).unwrap(),
+                        NoiseModel::from_sigmas(&br_sigma).expect("positive sigmas"),
                     )
-                    .unwrap(),
+                    .expect("a bearing-range factor"),
                 );
                 if !g.initial.contains(&Key::Landmark(j as u64)) {
                     g.initial.insert_point(
@@ -273,11 +273,18 @@ fn dense_information(g: &FactorGraph) -> nalgebra::DMatrix<f64> {
     let n = g.initial.len() * 3;
     let mut h = nalgebra::DMatrix::zeros(n, n);
     for f in &g.factors {
-        let lin = f.linearize(&g.initial).unwrap();
+        let lin = f
+            .linearize(&g.initial)
+            .expect("every key has an initial value");
         let idx: Vec<usize> = f
             .keys()
             .iter()
-            .map(|k| g.initial.position(k).unwrap() * 3)
+            .map(|k| {
+                g.initial
+                    .position(k)
+                    .expect("every key has an initial value")
+                    * 3
+            })
             .collect();
         for (p, &op) in idx.iter().enumerate() {
             for (q, &oq) in idx.iter().enumerate() {
@@ -395,9 +402,9 @@ fn synthetic_loop_with_closures(seed: u64) -> FactorGraph {
                 (i - lap) as u64,
                 i as u64,
                 Pose2::identity(),
-                NoiseModel::from_sigmas(&[0.1, 0.1, 0.05]).unwrap(),
+                NoiseModel::from_sigmas(&[0.1, 0.1, 0.05]).expect("positive sigmas"),
             )
-            .unwrap(),
+            .expect("a loop-closure factor"),
         );
     }
     g

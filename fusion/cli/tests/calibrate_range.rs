@@ -11,7 +11,7 @@ fn truthcart() -> Command {
 }
 
 fn run_ok(cmd: &mut Command) -> Output {
-    let out = cmd.output().unwrap();
+    let out = cmd.output().expect("run truthcart");
     assert!(
         out.status.success(),
         "{cmd:?} failed: {}",
@@ -164,7 +164,7 @@ fn too_few_points_names_the_model_and_n_equal_k_has_no_rmse() {
 }
 
 fn write(path: &Path, text: &str) {
-    std::fs::write(path, text).unwrap();
+    std::fs::write(path, text).expect("write the input CSV");
 }
 
 #[test]
@@ -233,30 +233,33 @@ fn sim_marker_range(out: &Path, distances: &str) {
 
 fn held_out(path: &Path) -> Vec<(f64, f64)> {
     std::fs::read_to_string(path)
-        .unwrap()
+        .expect("read the held-out CSV")
         .lines()
         .skip(1)
         .map(|l| {
-            let (d, a) = l.split_once(',').unwrap();
-            (d.parse().unwrap(), a.parse().unwrap())
+            let (d, a) = l.split_once(',').expect("a `distance,area` line");
+            (d.parse().expect("a distance"), a.parse().expect("an area"))
         })
         .collect()
 }
 
 /// The model the JSON calls best, its coefficients and its RMSE.
 fn best_of(json: &serde_json::Value) -> (String, Vec<f64>) {
-    let best = json["best"].as_str().unwrap().to_string();
+    let best = json["best"]
+        .as_str()
+        .expect("\"best\" is a model name")
+        .to_string();
     let entry = json["models"]
         .as_array()
-        .unwrap()
+        .expect("\"models\" is an array")
         .iter()
         .find(|m| m["name"] == best.as_str())
-        .unwrap();
+        .expect("the best model is among \"models\"");
     let c = entry["coefficients"]
         .as_array()
-        .unwrap()
+        .expect("\"coefficients\" is an array")
         .iter()
-        .map(|v| v.as_f64().unwrap())
+        .map(|v| v.as_f64().expect("a coefficient is a number"))
         .collect();
     (best, c)
 }

@@ -1,5 +1,8 @@
 //! `truthcart camera ...` end to end, through the real binary.
 
+// test code: a panic is the failure report (the helpers build OpenCV scenes and PGR files)
+#![allow(clippy::unwrap_used)]
+
 use std::path::Path;
 use std::process::Command;
 

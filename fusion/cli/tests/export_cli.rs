@@ -112,7 +112,7 @@ fn build_run(run_dir: &Path, with_final: bool) {
             extra: Vec::new(),
         },
     )
-    .unwrap();
+    .expect("create the run database");
     let mut sensors = Vec::new();
     for id in SENSORS {
         let c = sensor_config(id);
@@ -130,9 +130,9 @@ fn build_run(run_dir: &Path, with_final: bool) {
                 distortion: c.distortion(),
             },
         })
-        .unwrap();
+        .expect("insert the intrinsics row");
         let row = SensorRow::from_config(s, i64::from(s) + 1, &c);
-        db.insert_sensor(&row).unwrap();
+        db.insert_sensor(&row).expect("insert the sensor row");
         sensors.push(row);
     }
     let cov = Some(Matrix3::from_diagonal_element(1e-4));
@@ -163,7 +163,8 @@ fn build_run(run_dir: &Path, with_final: bool) {
         (frames, poses)
     };
     let (frames, online) = tags(ONLINE_NOISE_M);
-    db.insert_tagged_frames(&frames, &online).unwrap();
+    db.insert_tagged_frames(&frames, &online)
+        .expect("insert the frames and their online tags");
     let trajectory = |noise_m: f64| -> Vec<PlatformPoseRow> {
         (0..POSES)
             .map(|k| PlatformPoseRow {
@@ -174,7 +175,7 @@ fn build_run(run_dir: &Path, with_final: bool) {
             .collect()
     };
     db.upsert_platform_poses(&trajectory(ONLINE_NOISE_M))
-        .unwrap();
+        .expect("insert the online trajectory");
     let mut landmarks: Vec<LandmarkRow> = LANDMARKS
         .iter()
         .map(|&(id, p)| LandmarkRow {
@@ -191,7 +192,8 @@ fn build_run(run_dir: &Path, with_final: bool) {
         height_m: None,
         in_survey: false,
     });
-    db.upsert_landmarks(&landmarks).unwrap();
+    db.upsert_landmarks(&landmarks)
+        .expect("insert the landmarks");
     let estimates = |dx: f64| -> Vec<LandmarkEstimateRow> {
         LANDMARKS
             .iter()
@@ -202,14 +204,15 @@ fn build_run(run_dir: &Path, with_final: bool) {
             })
             .collect()
     };
-    db.upsert_landmark_estimates(&estimates(0.1)).unwrap();
+    db.upsert_landmark_estimates(&estimates(0.1))
+        .expect("insert the online landmark estimates");
     if with_final {
         db.write_final(&FinalEstimate {
             frame_poses: tags(FINAL_NOISE_M).1,
             platform_poses: trajectory(FINAL_NOISE_M),
             landmarks: estimates(0.01),
         })
-        .unwrap();
+        .expect("write the final estimate");
     }
 }
 
@@ -257,7 +260,7 @@ fn write_truth(path: &Path) {
             )
         })
         .collect();
-    std::fs::write(path, lines).unwrap();
+    std::fs::write(path, lines).expect("write the truth trajectory");
 }
 
 #[test]

@@ -1,5 +1,8 @@
 //! `truthcart markers detect` end to end, through the real binary, on PNGs written here.
 
+// test code: a panic is the failure report (the helpers build OpenCV scenes and PNGs)
+#![allow(clippy::unwrap_used)]
+
 use std::path::Path;
 use std::process::{Command, Output};
 

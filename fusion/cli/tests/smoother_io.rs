@@ -42,7 +42,7 @@ EDGE2 2 3 1 0 0 0.01 0 0.01 0.0025 0 0
 
 fn write(dir: &Path, name: &str, text: &str) -> std::path::PathBuf {
     let p = dir.join(name);
-    std::fs::write(&p, text).unwrap();
+    std::fs::write(&p, text).expect("write the graph file");
     p
 }
 
