@@ -16,40 +16,54 @@ use crate::checks::Checks;
 /// and in messages ([`fmt::Display`]). The cart's markers are 6x6_250; the thesis also tested
 /// a 4x4 dictionary for its 55 mm markers. Fusion's detector maps it to OpenCV's enum.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Hash, Default, Serialize, Deserialize)]
-#[allow(missing_docs)] // the variants are exactly their names
 pub enum ArucoDictionary {
+    /// 4x4 code cells, 50 markers.
     #[serde(rename = "4x4_50")]
     D4x4_50,
+    /// 4x4 code cells, 100 markers.
     #[serde(rename = "4x4_100")]
     D4x4_100,
+    /// 4x4 code cells, 250 markers.
     #[serde(rename = "4x4_250")]
     D4x4_250,
+    /// 4x4 code cells, 1000 markers.
     #[serde(rename = "4x4_1000")]
     D4x4_1000,
+    /// 5x5 code cells, 50 markers.
     #[serde(rename = "5x5_50")]
     D5x5_50,
+    /// 5x5 code cells, 100 markers.
     #[serde(rename = "5x5_100")]
     D5x5_100,
+    /// 5x5 code cells, 250 markers.
     #[serde(rename = "5x5_250")]
     D5x5_250,
+    /// 5x5 code cells, 1000 markers.
     #[serde(rename = "5x5_1000")]
     D5x5_1000,
+    /// 6x6 code cells, 50 markers.
     #[serde(rename = "6x6_50")]
     D6x6_50,
+    /// 6x6 code cells, 100 markers.
     #[serde(rename = "6x6_100")]
     D6x6_100,
-    /// The cart's markers.
+    /// 6x6 code cells, 250 markers: the cart's markers.
     #[default]
     #[serde(rename = "6x6_250")]
     D6x6_250,
+    /// 6x6 code cells, 1000 markers.
     #[serde(rename = "6x6_1000")]
     D6x6_1000,
+    /// 7x7 code cells, 50 markers.
     #[serde(rename = "7x7_50")]
     D7x7_50,
+    /// 7x7 code cells, 100 markers.
     #[serde(rename = "7x7_100")]
     D7x7_100,
+    /// 7x7 code cells, 250 markers.
     #[serde(rename = "7x7_250")]
     D7x7_250,
+    /// 7x7 code cells, 1000 markers.
     #[serde(rename = "7x7_1000")]
     D7x7_1000,
     /// The original ArUco library's dictionary (5x5, 1024 IDs).

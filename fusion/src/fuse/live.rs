@@ -33,14 +33,6 @@ pub enum LiveError {
     /// Creating or writing the run's database failed.
     #[error("database: {0}")]
     Database(#[from] crate::database::DatabaseError),
-    /// The daemon's control socket could not be used.
-    #[error("the daemon's control socket {path}: {reason}")]
-    Control {
-        /// The control socket.
-        path: PathBuf,
-        /// What went wrong with the request.
-        reason: String,
-    },
     /// Writing the `ready` file or starting the worker thread failed, or the worker panicked.
     #[error("{0}")]
     Io(#[from] std::io::Error),
