@@ -9,6 +9,7 @@ pub mod clock_model;
 pub mod dc1394;
 pub mod frames;
 pub mod host_clock;
+pub mod intrinsics;
 pub mod ladybug;
 pub mod pcap;
 pub mod record;

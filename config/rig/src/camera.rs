@@ -1,11 +1,12 @@
 //! The configured Ladybug3 head as the HAL's camera model.
 
 use config::camera::{BayerOrder, CameraConfig, SensorConfig, SensorId, VideoMode};
-use hal::ladybug::{BayerPattern, HeadModel, Lens, Mode, SensorModel, SENSORS};
+use hal::intrinsics::Intrinsics;
+use hal::ladybug::{BayerPattern, HeadModel, Mode, SensorModel, SENSORS};
 
 /// A sensor's calibrated lens (at the image size its intrinsics are for).
-pub fn lens_of(s: &SensorConfig) -> Lens {
-    Lens {
+pub fn intrinsics_of(s: &SensorConfig) -> Intrinsics {
+    Intrinsics {
         width: s.width,
         height: s.height,
         fx: s.fx,
@@ -42,7 +43,7 @@ pub fn head_model(camera: &CameraConfig, width: u32, height: u32) -> HeadModel {
     let sensors: [SensorModel; SENSORS] = SensorId::ALL.map(|id| {
         let s = camera.sensors.get(id);
         SensorModel {
-            lens: lens_of(s).scaled_to(width, height),
+            lens: intrinsics_of(s).scaled_to(width, height),
             r_p_s: s.r_p_s(),
             t_p_s: s.t_p_s(),
         }
@@ -60,7 +61,7 @@ pub fn head_model(camera: &CameraConfig, width: u32, height: u32) -> HeadModel {
 pub fn scale_camera(camera: &mut CameraConfig, width: u32, height: u32) {
     for id in SensorId::ALL {
         let s = camera.sensors.get_mut(id);
-        let lens = lens_of(s).scaled_to(width, height);
+        let lens = intrinsics_of(s).scaled_to(width, height);
         (s.width, s.height, s.fx, s.fy, s.cx, s.cy) =
             (lens.width, lens.height, lens.fx, lens.fy, lens.cx, lens.cy);
     }

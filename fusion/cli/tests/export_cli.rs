@@ -120,15 +120,7 @@ fn build_run(run_dir: &Path, with_final: bool) {
         db.insert_intrinsics(&IntrinsicsRow {
             id: i64::from(s) + 1,
             sensor: s,
-            intrinsics: Intrinsics {
-                width: c.width,
-                height: c.height,
-                fx: c.fx,
-                fy: c.fy,
-                cx: c.cx,
-                cy: c.cy,
-                distortion: c.distortion(),
-            },
+            intrinsics: rig::intrinsics_of(&c),
         })
         .expect("insert the intrinsics row");
         let row = SensorRow::from_config(s, i64::from(s) + 1, &c);

@@ -203,7 +203,7 @@ fn intrinsics_rectify_the_image_before_detection() {
         "fx = 500.0\nfy = 500.0\ncx = 319.5\ncy = 239.5\nk1 = -0.2\nwidth = 640\nheight = 480\n",
     )
     .unwrap();
-    let lens = hal::ladybug::Lens {
+    let lens = hal::intrinsics::Intrinsics {
         width: 640,
         height: 480,
         fx: 500.0,

@@ -15,75 +15,22 @@ use opencv::{calib3d, core, imgproc};
 
 use super::decode::{CvContext, DecodeError};
 
-/// A sensor's pinhole intrinsics and distortion, for the full 1616x1232 image.
-#[derive(Debug, Clone, Copy, PartialEq)]
-pub struct Intrinsics {
-    /// Image width the intrinsics are for, pixels.
-    pub width: u32,
-    /// Image height the intrinsics are for, pixels.
-    pub height: u32,
-    /// Focal length along x, pixels.
-    pub fx: f64,
-    /// Focal length along y, pixels.
-    pub fy: f64,
-    /// Principal point x, pixels.
-    pub cx: f64,
-    /// Principal point y, pixels.
-    pub cy: f64,
-    /// Distortion in OpenCV order `[k1, k2, p1, p2, k3]`.
-    pub distortion: [f64; 5],
-}
+/// A sensor's pinhole intrinsics and distortion: the project's one camera model, from the HAL.
+pub use hal::intrinsics::Intrinsics;
 
-impl Intrinsics {
-    /// Intrinsics without distortion.
-    pub fn pinhole(width: u32, height: u32, fx: f64, fy: f64, cx: f64, cy: f64) -> Intrinsics {
-        Intrinsics {
-            width,
-            height,
-            fx,
-            fy,
-            cx,
-            cy,
-            distortion: [0.0; 5],
-        }
+/// Whether the intrinsics describe a usable camera (finite, positive focal lengths and size).
+fn check(intrinsics: &Intrinsics) -> Result<(), DecodeError> {
+    let i = intrinsics;
+    let finite = [i.fx, i.fy, i.cx, i.cy]
+        .iter()
+        .chain(&i.distortion)
+        .all(|v| v.is_finite());
+    if !finite || i.fx <= 0.0 || i.fy <= 0.0 || i.width == 0 || i.height == 0 {
+        return Err(DecodeError::Params(format!(
+            "intrinsics are not usable: {i:?}"
+        )));
     }
-
-    /// The intrinsics of the image `mode` delivers: the half-height modes keep every other
-    /// row pair, which halves `fy` and `cy` (OpenCV pixel-centre convention: `cy' = (cy +
-    /// 0.5) / 2 - 0.5`). Full-height intrinsics are returned unchanged.
-    pub fn for_mode(&self, mode: Mode) -> Intrinsics {
-        if !mode.is_half_height() || self.height as usize != SENSOR_HEIGHT {
-            return *self;
-        }
-        Intrinsics {
-            height: self.height / 2,
-            fy: self.fy / 2.0,
-            cy: (self.cy + 0.5) / 2.0 - 0.5,
-            ..*self
-        }
-    }
-
-    /// The camera matrix K, row-major.
-    pub fn camera_matrix(&self) -> [[f64; 3]; 3] {
-        [
-            [self.fx, 0.0, self.cx],
-            [0.0, self.fy, self.cy],
-            [0.0, 0.0, 1.0],
-        ]
-    }
-
-    fn check(&self) -> Result<(), DecodeError> {
-        let finite = [self.fx, self.fy, self.cx, self.cy]
-            .iter()
-            .chain(&self.distortion)
-            .all(|v| v.is_finite());
-        if !finite || self.fx <= 0.0 || self.fy <= 0.0 || self.width == 0 || self.height == 0 {
-            return Err(DecodeError::Params(format!(
-                "intrinsics are not usable: {self:?}"
-            )));
-        }
-        Ok(())
-    }
+    Ok(())
 }
 
 fn mat3(m: &[[f64; 3]; 3]) -> Result<Mat, DecodeError> {
@@ -104,7 +51,7 @@ impl Rectifier {
     /// uses `getOptimalNewCameraMatrix` with `alpha` in 0..=1 (0: only valid pixels, 1: every
     /// source pixel kept).
     pub fn new(intrinsics: &Intrinsics, alpha: Option<f64>) -> Result<Rectifier, DecodeError> {
-        intrinsics.check()?;
+        check(intrinsics)?;
         let size = Size::new(intrinsics.width as i32, intrinsics.height as i32);
         let k = mat3(&intrinsics.camera_matrix())?;
         let d = Mat::from_slice(&intrinsics.distortion).cv("Mat::from_slice")?;

@@ -18,7 +18,6 @@ use hal::ladybug::SENSORS;
 use hal::record::RunDir;
 use nalgebra::{Isometry3, Matrix2};
 
-use crate::camera::Intrinsics;
 use crate::database::rows::platform_from_sensor;
 use crate::database::{
     Database, DatabaseError, FinalEstimate, FramePoseRow, FrameRow, GapKind as DbGapKind, GapRow,
@@ -76,15 +75,7 @@ impl RunDatabase {
             db.insert_intrinsics(&IntrinsicsRow {
                 id: i as i64,
                 sensor: i as u8,
-                intrinsics: Intrinsics {
-                    width: s.width,
-                    height: s.height,
-                    fx: s.fx,
-                    fy: s.fy,
-                    cx: s.cx,
-                    cy: s.cy,
-                    distortion: s.distortion(),
-                },
+                intrinsics: rig::intrinsics_of(s),
             })?;
             db.insert_sensor(&SensorRow::from_config(i as u8, i as i64, s))?;
         }

@@ -7,16 +7,16 @@
 use std::fmt;
 use std::str::FromStr;
 
-use super::lens::Lens;
 use super::SENSORS;
 use crate::frames::PlanarPose;
+use crate::intrinsics::Intrinsics;
 
 /// A sensor of the head: lens and mounting, `R_P_S` / `t_P_S` (sensor frame x right, y down,
 /// z forward, the config crate's convention).
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub struct SensorModel {
     /// The lens at the rendered resolution.
-    pub lens: Lens,
+    pub lens: Intrinsics,
     /// Rotation platform-from-sensor, row-major.
     pub r_p_s: [[f64; 3]; 3],
     /// Optical centre in the platform frame, metres.

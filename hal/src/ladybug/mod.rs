@@ -11,7 +11,7 @@
 //! - [`frame_file`]: one frame per file, as libdc1394's `examples/ladybug.c` writes them.
 //! - [`file_source`]: camera sources over those recordings; [`sequence`]: dropped-frame
 //!   detection from the sequence id.
-//! - [`head`]: the head as a camera model: each sensor's [`lens`] and mounting, the buffer
+//! - [`head`]: the head as a camera model: each sensor's [`Intrinsics`](crate::intrinsics::Intrinsics) and mounting, the buffer
 //!   order, the Bayer layout ([`HeadModel`]).
 //! - [`jpeg`]: just enough JPEG marker parsing to check a plane and read its size without
 //!   decoding it (decoding is the fusion crate's job, never the acquisition hot path's).
@@ -28,7 +28,6 @@ pub mod frame;
 pub mod frame_file;
 pub mod head;
 pub mod jpeg;
-pub mod lens;
 pub mod pgr;
 pub mod raw;
 pub mod sequence;
@@ -39,7 +38,6 @@ use std::str::FromStr;
 pub use cycle_time::CycleTime;
 pub use frame::{Entry, Frame, FrameError, ImageInfo, Repr};
 pub use head::{BayerCells, BayerPattern, HeadModel, SensorModel};
-pub use lens::Lens;
 pub use raw::{RawFrame, RawMode};
 
 /// Sensors in a Ladybug3 head (five around the horizon, one looking up).

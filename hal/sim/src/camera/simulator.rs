@@ -22,10 +22,10 @@ use super::clock::{CameraClock, CameraClockConfig};
 use super::jpeg::{GrayJpegEncoder, JpegError};
 use super::render::{Exposure, Scene, SensorView, ViewScratch};
 use hal::frames::PlanarPose;
+#[cfg(test)]
+use hal::intrinsics::Intrinsics;
 use hal::ladybug::frame::{emit_frame, planes_in_storage_order, ImageInfo, STAMP_MASK};
 use hal::ladybug::HeadModel;
-#[cfg(test)]
-use hal::ladybug::Lens;
 use hal::ladybug::{CycleTime, FrameError, Mode, PLANES, SENSORS};
 use hal::source::camera::copy_frame;
 use hal::source::{CameraFrameMeta, CameraSource};
@@ -427,7 +427,7 @@ mod tests {
     /// Six sensors yawed 72 degrees apart around the horizon (the sixth looking up), at a
     /// test resolution.
     pub(crate) fn small_head(width: u32, height: u32) -> HeadModel {
-        let lens = Lens {
+        let lens = Intrinsics {
             width,
             height,
             fx: width as f64 / 2.0,

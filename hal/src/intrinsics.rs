@@ -1,16 +1,19 @@
-//! The camera model the renderer images through: a pinhole with OpenCV's plumb-bob
-//! distortion (`k1 k2 p1 p2 k3`), the same model the configuration holds and the fusion crate
-//! rectifies with, so a rendered image is exactly what that calibration describes.
+//! The one camera model of the project: a pinhole with OpenCV's plumb-bob distortion (`k1 k2
+//! p1 p2 k3`). The configuration holds it per Ladybug3 sensor, the simulator renders through it
+//! (so a rendered image is exactly what that calibration describes), fusion rectifies with it
+//! and stores it in the database, and a query camera (a phone) is described by it.
 //!
 //! Rendering walks *pixels* and needs the ray of each, i.e. the inverse of the distortion;
-//! OpenCV has no closed form either and iterates (`undistortPoints`). [`Lens::ray`] does the
+//! OpenCV has no closed form either and iterates (`undistortPoints`). [`Intrinsics::ray`] does the
 //! same with Newton steps on the 2x2 Jacobian, which converges in a few iterations for any
 //! lens whose distortion is monotonic over the image.
+
+use crate::ladybug::{Mode, SENSOR_HEIGHT};
 
 /// Pinhole intrinsics and distortion of one image size, OpenCV conventions (pixel centres at
 /// integer coordinates).
 #[derive(Debug, Clone, Copy, PartialEq)]
-pub struct Lens {
+pub struct Intrinsics {
     /// Image width, pixels.
     pub width: u32,
     /// Image height, pixels.
@@ -27,14 +30,51 @@ pub struct Lens {
     pub distortion: [f64; 5],
 }
 
-impl Lens {
+impl Intrinsics {
+    /// Intrinsics without distortion.
+    pub fn pinhole(width: u32, height: u32, fx: f64, fy: f64, cx: f64, cy: f64) -> Intrinsics {
+        Intrinsics {
+            width,
+            height,
+            fx,
+            fy,
+            cx,
+            cy,
+            distortion: [0.0; 5],
+        }
+    }
+
+    /// The intrinsics of the image a Ladybug3 `mode` delivers: the half-height modes keep
+    /// every other row pair, which halves `fy` and `cy` (OpenCV pixel-centre convention:
+    /// `cy' = (cy + 0.5) / 2 - 0.5`). Full-height intrinsics are returned unchanged.
+    pub fn for_mode(&self, mode: Mode) -> Intrinsics {
+        if !mode.is_half_height() || self.height as usize != SENSOR_HEIGHT {
+            return *self;
+        }
+        Intrinsics {
+            height: self.height / 2,
+            fy: self.fy / 2.0,
+            cy: (self.cy + 0.5) / 2.0 - 0.5,
+            ..*self
+        }
+    }
+
+    /// The camera matrix K, row-major.
+    pub fn camera_matrix(&self) -> [[f64; 3]; 3] {
+        [
+            [self.fx, 0.0, self.cx],
+            [0.0, self.fy, self.cy],
+            [0.0, 0.0, 1.0],
+        ]
+    }
+
     /// The same lens imaged at `width` x `height` (the sensor binned or the image resized):
     /// focal lengths scale, and the principal point keeps its place relative to pixel
     /// *edges* (`c' = (c + 0.5) s - 0.5`); distortion is in normalised coordinates and stays.
-    pub fn scaled_to(&self, width: u32, height: u32) -> Lens {
+    pub fn scaled_to(&self, width: u32, height: u32) -> Intrinsics {
         let sx = f64::from(width) / f64::from(self.width);
         let sy = f64::from(height) / f64::from(self.height);
-        Lens {
+        Intrinsics {
             width,
             height,
             fx: self.fx * sx,
@@ -104,7 +144,7 @@ impl Lens {
         ((fx - xd).hypot(fy - yd) < 1e-9).then_some((x, y))
     }
 
-    /// The unit ray of pixel `(u, v)` in the sensor frame, or `None` (see [`Lens::undistort`]).
+    /// The unit ray of pixel `(u, v)` in the sensor frame, or `None` (see [`Intrinsics::undistort`]).
     pub fn ray(&self, u: f64, v: f64) -> Option<[f64; 3]> {
         let (x, y) = self.undistort(u, v)?;
         let n = (x * x + y * y + 1.0).sqrt();
@@ -116,8 +156,8 @@ impl Lens {
 mod tests {
     use super::*;
 
-    fn lens() -> Lens {
-        Lens {
+    fn lens() -> Intrinsics {
+        Intrinsics {
             width: 1616,
             height: 1232,
             fx: 780.0,
@@ -143,7 +183,7 @@ mod tests {
 
     #[test]
     fn scaling_keeps_pixel_edges() {
-        let l = Lens {
+        let l = Intrinsics {
             distortion: [0.0; 5],
             ..lens()
         };
