@@ -108,7 +108,8 @@ pub struct PoseOptions {
     pub max_sigma_rotation_deg: f64,
     /// A rival consensus (found among the first pose's outliers) with at least this share
     /// of the first's inliers, farther away than `max_sigma_position_m` or
-    /// `max_sigma_rotation_deg`, makes the query ambiguous. Default 0.5.
+    /// `max_sigma_rotation_deg`, makes the query ambiguous (if it passes `min_inliers` and
+    /// `min_inlier_ratio` itself). Default 0.5.
     pub ambiguity_ratio: f64,
 }
 
@@ -539,10 +540,14 @@ fn rival(
     inliers: &[usize],
     options: &PoseOptions,
 ) -> Result<Option<PoseRejection>, PoseRejection> {
+    // A rival counts when it is well supported: it would pass the inlier gates on its own
+    // (which also bounds its search to no more samples than the first RANSAC's) and has a
+    // comparable share of the first's support.
     let needed = options
         .min_inliers
         .max(4)
-        .max((options.ambiguity_ratio * inliers.len() as f64).ceil() as usize);
+        .max((options.ambiguity_ratio * inliers.len() as f64).ceil() as usize)
+        .max((options.min_inlier_ratio * problem.len() as f64).ceil() as usize);
     let mut is_inlier = vec![false; problem.len()];
     for &i in inliers {
         is_inlier[i] = true;
