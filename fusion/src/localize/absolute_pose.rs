@@ -27,7 +27,6 @@
 //! a marker whose corners disagree with the features' consensus is an outlier like a bad
 //! match (a moved or misidentified marker must not pull the pose).
 
-use hal::ladybug::Lens;
 use nalgebra::{Isometry3, Matrix2, Matrix6, Translation3, UnitQuaternion, Vector3};
 use opencv::calib3d::{self, LocalOptimMethod, SamplingMethod, ScoreMethod, UsacParams};
 use opencv::core::{Mat, Point2d, Point3d, Vector};
@@ -252,7 +251,7 @@ impl<T> SolverContext<T> for opencv::Result<T> {
 
 /// The correspondences in the form the solvers use, with the unusable ones dropped.
 struct Problem {
-    lens: Lens,
+    lens: Intrinsics,
     /// Index into the caller's slice of each usable correspondence.
     original: Vec<usize>,
     /// Distorted pixels (refinement's measurements).
@@ -264,15 +263,7 @@ struct Problem {
 
 impl Problem {
     fn new(camera: &Intrinsics, correspondences: &[Correspondence]) -> Problem {
-        let lens = Lens {
-            width: camera.width,
-            height: camera.height,
-            fx: camera.fx,
-            fy: camera.fy,
-            cx: camera.cx,
-            cy: camera.cy,
-            distortion: camera.distortion,
-        };
+        let lens = *camera;
         let mut problem = Problem {
             lens,
             original: Vec::with_capacity(correspondences.len()),
@@ -686,8 +677,8 @@ mod tests {
         }
     }
 
-    fn lens(camera: &Intrinsics) -> Lens {
-        Problem::new(camera, &[]).lens
+    fn lens(camera: &Intrinsics) -> Intrinsics {
+        *camera
     }
 
     /// A hallway: 40 m long (x), 2.2 m wide (y), 3 m high (z); the camera anywhere in its
@@ -721,7 +712,7 @@ mod tests {
 
     /// Where the ray through pixel (u, v) from `pose` meets the hallway's walls, floor or
     /// ceiling.
-    fn hit(lens: &Lens, pose: &Isometry3<f64>, u: f64, v: f64) -> Option<[f64; 3]> {
+    fn hit(lens: &Intrinsics, pose: &Isometry3<f64>, u: f64, v: f64) -> Option<[f64; 3]> {
         let ray_c = lens.ray(u, v)?;
         let d = pose.rotation * Vector3::from(ray_c);
         let o = pose.translation.vector;

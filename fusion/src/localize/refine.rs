@@ -13,7 +13,7 @@
 //! at every step (iteratively reweighted least squares); six parameters make the normal
 //! equations a 6x6 solve.
 
-use hal::ladybug::Lens;
+use hal::intrinsics::Intrinsics;
 use nalgebra::{
     Isometry3, Matrix2x3, Matrix3, Matrix6, Point3, Rotation3, Translation3, UnitQuaternion,
     Vector2, Vector3, Vector6,
@@ -32,7 +32,7 @@ const MIN_DEPTH_M: f64 = 1e-6;
 
 /// Finite-difference step for the lens's distortion Jacobian, in normalised coordinates: the
 /// plumb-bob model is a low-order polynomial, so central differences at this step equal the
-/// analytic derivative to ~1e-9 and the model stays written once (`hal::ladybug::Lens`).
+/// analytic derivative to ~1e-9 and the model stays written once (`hal::intrinsics::Intrinsics`).
 const DISTORTION_STEP: f64 = 1e-7;
 
 /// The refined pose and what its covariance is made of.
@@ -51,7 +51,7 @@ pub(crate) struct Refined {
 /// Reprojection error `project(point) - pixel` (px) of one correspondence, or `None` when the
 /// point is behind the camera.
 pub(crate) fn residual(
-    lens: &Lens,
+    lens: &Intrinsics,
     e_from_camera: &Isometry3<f64>,
     pixel: [f64; 2],
     point_e: [f64; 3],
@@ -66,7 +66,7 @@ pub(crate) fn residual(
 
 /// Residual and its 2x6 Jacobian with respect to `[dc, dθ]`.
 fn residual_and_jacobian(
-    lens: &Lens,
+    lens: &Intrinsics,
     rotation: &Matrix3<f64>,
     centre: &Vector3<f64>,
     pixel: [f64; 2],
@@ -134,7 +134,7 @@ fn pose_of(rotation: &Matrix3<f64>, centre: &Vector3<f64>) -> Isometry3<f64> {
 
 /// Total Huber cost of `subset` at a pose; `None` if a point of the subset falls behind it.
 fn cost(
-    lens: &Lens,
+    lens: &Intrinsics,
     pose: &Isometry3<f64>,
     pixels: &[[f64; 2]],
     points: &[[f64; 3]],
@@ -150,7 +150,7 @@ fn cost(
 /// Levenberg-Marquardt with a Huber kernel `huber_px` wide. `None` when the subset is too
 /// small to determine a pose (fewer than 4 points) or a point falls behind the start pose.
 pub(crate) fn refine(
-    lens: &Lens,
+    lens: &Intrinsics,
     start: &Isometry3<f64>,
     pixels: &[[f64; 2]],
     points: &[[f64; 3]],
@@ -220,7 +220,7 @@ pub(crate) fn refine(
 
 /// `J^T W J` and `J^T W r` over `subset`, Huber weights at the current residuals.
 fn normal_equations(
-    lens: &Lens,
+    lens: &Intrinsics,
     rotation: &Matrix3<f64>,
     centre: &Vector3<f64>,
     pixels: &[[f64; 2]],
@@ -243,8 +243,8 @@ fn normal_equations(
 mod tests {
     use super::*;
 
-    fn lens() -> Lens {
-        Lens {
+    fn lens() -> Intrinsics {
+        Intrinsics {
             width: 1920,
             height: 1080,
             fx: 1500.0,
