@@ -5,6 +5,7 @@ pub mod clock;
 pub mod database;
 pub mod export;
 pub mod fuse;
+pub mod localize;
 pub mod markers;
 pub mod odometry;
 pub mod smoother;

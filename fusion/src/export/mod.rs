@@ -1,11 +1,13 @@
 //! `truthcart export`: a run's geo-tagged image database in the formats other tools read:
 //! the platform trajectory for evo ([`tum`]), a COLMAP text model of every sensor image
-//! ([`colmap`], with the JPEGs out of the frame store by [`images`]) and a CSV of every
-//! geo-tag ([`csv`]).
+//! ([`colmap`], with the JPEGs out of the frame store by [`images`], and the localization
+//! index's 2D-3D tracks when the run has one) and a CSV of every geo-tag ([`csv`]); and the
+//! run's LIDAR map as a point cloud ([`ply`]).
 
 pub mod colmap;
 pub mod csv;
 pub mod images;
+pub mod ply;
 pub mod tum;
 
 use std::fs::File;

@@ -78,46 +78,40 @@ impl CaptureOdometry {
 /// Scans with fewer points are not registered (a stream's last, cut-off revolution).
 pub const MIN_SCAN_POINTS: usize = 1000;
 
-/// Runs the odometry over every data packet of an HDL-64E S2 capture.
-pub fn odometry_from_pcap(
+/// What one decoding pass over a capture found: the packets, the refused ones and the
+/// LIDAR clock's line fitted to every packet.
+#[derive(Debug, Clone, Copy)]
+pub struct DecodedCapture {
+    /// Data packets read.
+    pub packets: u64,
+    /// Packets refused by the decoder, by kind.
+    pub malformed: MalformedCounts,
+    /// The sensor-to-host clock mapping (the LIDAR clock's line after the last packet).
+    pub clock: ClockFit,
+}
+
+/// Decodes every data packet (UDP to `port`) of an HDL-64E S2 capture into scans, hands each scan to
+/// `on_scan` in stream order, and fits the LIDAR clock ([`LidarClock`]) to every packet: the
+/// one pass over a capture that the capture odometry and the LIDAR map
+/// (`crate::localize::lidar_map`) both make, so both see the same scans on the same clock.
+/// The line is final only after the last packet: a caller that needs host times while it
+/// visits the scans makes a first pass for the clock.
+pub fn decode_capture(
     path: &Path,
+    port: u16,
     calibration: &Calibration,
-    config: OdometryConfig,
-) -> Result<CaptureOdometry, CaptureError> {
+    mut on_scan: impl FnMut(&hal::velodyne::Scan),
+) -> Result<DecodedCapture, CaptureError> {
     let file = PcapFile::open(path)?;
     let model = Model::Hdl64eS2;
     let mut assembler = ScanAssembler::new(model, calibration, ScanConfig::default())?;
-    let mut odometry = Odometry::new(config);
     let mut clock = LidarClock::new(model);
-    let mut out = CaptureOdometry {
-        scans: Vec::new(),
+    let mut out = DecodedCapture {
         packets: 0,
         malformed: MalformedCounts::default(),
-        skipped_scans: 0,
         clock: ClockFit::default(),
-        decode_time: Duration::ZERO,
-        odometry_time: Duration::ZERO,
     };
-    // Sensor end times of the registered scans, mapped to host time at the end.
-    let mut ends_us = Vec::new();
-    let mut run = |scan: hal::velodyne::Scan,
-                   out: &mut CaptureOdometry,
-                   odometry: &mut Odometry,
-                   assembler: &mut ScanAssembler| {
-        if scan.points.len() < MIN_SCAN_POINTS {
-            out.skipped_scans += 1;
-        } else {
-            let t0 = Instant::now();
-            let end_us = scan_end_us(&scan);
-            let points = points_from_scan(&scan);
-            out.scans.push(odometry.register(end_us * 1e-6, &points));
-            ends_us.push(end_us);
-            out.odometry_time += t0.elapsed();
-        }
-        assembler.recycle(scan.points);
-    };
-    let t_start = Instant::now();
-    let mut datagrams = file.datagrams(Some(DATA_PORT))?;
+    let mut datagrams = file.datagrams(Some(port))?;
     for datagram in datagrams.by_ref() {
         out.packets += 1;
         match assembler.push_bytes(datagram.payload) {
@@ -128,23 +122,60 @@ pub fn odometry_from_pcap(
                     datagram.t_ns,
                 );
                 if let Some(scan) = scan {
-                    run(scan, &mut out, &mut odometry, &mut assembler);
+                    on_scan(&scan);
+                    assembler.recycle(scan.points);
                 }
             }
             Err(e) => out.malformed.add(e.kind()),
         }
     }
     while let Some(scan) = assembler.finish() {
-        run(scan, &mut out, &mut odometry, &mut assembler);
+        on_scan(&scan);
+        assembler.recycle(scan.points);
     }
     if out.packets == 0 {
         return Err(CaptureError::Empty(path.to_owned()));
     }
-    out.decode_time = t_start.elapsed().saturating_sub(out.odometry_time);
     clock.finish();
     out.clock = clock.fit();
-    for (s, end_us) in out.scans.iter_mut().zip(ends_us) {
-        s.t_s = out.clock.host_s(end_us);
-    }
     Ok(out)
+}
+
+/// Runs the odometry over every data packet of an HDL-64E S2 capture.
+pub fn odometry_from_pcap(
+    path: &Path,
+    calibration: &Calibration,
+    config: OdometryConfig,
+) -> Result<CaptureOdometry, CaptureError> {
+    let mut odometry = Odometry::new(config);
+    let mut scans = Vec::new();
+    let mut skipped_scans = 0;
+    let mut odometry_time = Duration::ZERO;
+    // Sensor end times of the registered scans, mapped to host time at the end.
+    let mut ends_us = Vec::new();
+    let t_start = Instant::now();
+    let decoded = decode_capture(path, DATA_PORT, calibration, |scan| {
+        if scan.points.len() < MIN_SCAN_POINTS {
+            skipped_scans += 1;
+        } else {
+            let t0 = Instant::now();
+            let end_us = scan_end_us(scan);
+            let points = points_from_scan(scan);
+            scans.push(odometry.register(end_us * 1e-6, &points));
+            ends_us.push(end_us);
+            odometry_time += t0.elapsed();
+        }
+    })?;
+    for (s, end_us) in scans.iter_mut().zip(ends_us) {
+        s.t_s = decoded.clock.host_s(end_us);
+    }
+    Ok(CaptureOdometry {
+        scans,
+        packets: decoded.packets,
+        malformed: decoded.malformed,
+        skipped_scans,
+        clock: decoded.clock,
+        decode_time: t_start.elapsed().saturating_sub(odometry_time),
+        odometry_time,
+    })
 }

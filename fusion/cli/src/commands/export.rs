@@ -1,5 +1,6 @@
-//! `truthcart export RUN_DIR --format tum|colmap|csv --out DIR`: a run's geo-tagged image
-//! database (`RUN_DIR/fusion.sqlite`) in a format other tools read.
+//! `truthcart export RUN_DIR --format tum|colmap|csv|ply --out DIR`: a run's geo-tagged image
+//! database (`RUN_DIR/fusion.sqlite`) in a format other tools read, or its LIDAR map as a
+//! point cloud.
 
 use std::path::PathBuf;
 use std::process::ExitCode;
@@ -7,7 +8,8 @@ use std::process::ExitCode;
 use anyhow::{bail, Context};
 use clap::ValueEnum;
 use fusion::database::{Database, Source};
-use fusion::export::{choose_source, colmap, csv, images, tum};
+use fusion::export::{choose_source, colmap, csv, images, ply, tum};
+use fusion::localize::{LidarMap, LocalizationIndex, LocalizeError, MapOptions, PlatformTrajectory};
 use hal::record::RunDir;
 
 /// Export format.
@@ -19,6 +21,9 @@ pub enum FormatArg {
     Colmap,
     /// `frames.csv`: every geo-tagged sensor image.
     Csv,
+    /// `lidar_map.ply`: the LIDAR map in E (x y z intensity, binary PLY), every scan placed by
+    /// the final trajectory, voxel-downsampled (--voxel).
+    Ply,
 }
 
 /// Which estimate to export.
@@ -50,11 +55,17 @@ pub struct ExportArgs {
     /// JPEG quality of --images, percent.
     #[arg(long, default_value_t = 95, value_parser = clap::value_parser!(u8).range(1..=100))]
     quality: u8,
+    /// With --format ply: voxel edge of the downsampled map, metres.
+    #[arg(long, default_value_t = 0.05)]
+    voxel: f64,
 }
 
 pub fn run(args: ExportArgs) -> anyhow::Result<ExitCode> {
     if args.images && args.format != FormatArg::Colmap {
         bail!("--images goes with --format colmap (the model names the images)");
+    }
+    if !(args.voxel.is_finite() && args.voxel > 0.0) {
+        bail!("--voxel {} must be a positive number of metres", args.voxel);
     }
     let db = Database::open(&RunDir::new(&args.run_dir).database())?;
     let source = choose_source(
@@ -88,13 +99,69 @@ pub fn run(args: ExportArgs) -> anyhow::Result<ExitCode> {
                 csv::FILE_NAME
             );
         }
+        FormatArg::Ply => {
+            let poses = db.platform_poses(Source::Final)?;
+            if poses.is_empty() {
+                bail!(
+                    "{}: the run has no final platform trajectory (run `truthcart fuse --run` to \
+                     the end); the map is placed by it",
+                    db.path().display()
+                );
+            }
+            let height = db
+                .meta("platform_height_m")?
+                .and_then(|v| v.parse::<f64>().ok())
+                .unwrap_or(0.0);
+            let (cfg, calibration) = super::index::run_config_and_calibration(&args.run_dir)?;
+            let options = MapOptions {
+                min_range_m: cfg.lidar.min_range_m,
+                max_range_m: cfg.lidar.max_range_m,
+                ..MapOptions::default()
+            };
+            let trajectory = PlatformTrajectory::new(&poses, height);
+            let (map, stats) = LidarMap::build(
+                &RunDir::new(&args.run_dir).lidar_pcap(),
+                cfg.lidar.port,
+                &calibration,
+                &trajectory,
+                &MapOptions {
+                    voxel_m: args.voxel.min(options.voxel_m),
+                    ..options
+                },
+            )?;
+            let map = map.downsampled(args.voxel);
+            let n = ply::export(&map, &args.out)?;
+            println!(
+                "LIDAR map (final trajectory, {} scans, {} returns): {n} points at {} m -> \
+                 {out}/{}",
+                stats.scans,
+                stats.returns,
+                args.voxel,
+                ply::FILE_NAME
+            );
+        }
         FormatArg::Colmap => {
             let frames = db.tagged_frames(source)?;
-            let s = colmap::export(&db, source, &frames, &args.out)?;
+            let index = match LocalizationIndex::open(&args.run_dir) {
+                Ok(index) => Some(index),
+                Err(LocalizeError::NoIndex { .. }) => None,
+                Err(e) => return Err(e).context("the run's localization index"),
+            };
+            let s = colmap::export(&db, source, &frames, index.as_ref(), &args.out)?;
             println!(
                 "COLMAP model (source: {source}): {} cameras, {} images, {} points -> {out}",
                 s.cameras, s.images, s.points
             );
+            match &index {
+                Some(_) => println!(
+                    "2D-3D tracks: {} of {} images (the localization index's) list their \
+                     keypoints with a LIDAR point",
+                    s.images_with_points, s.images
+                ),
+                None => println!(
+                    "no localization index (truthcart index RUN_DIR): images have no 2D-3D tracks"
+                ),
+            }
             if args.images {
                 let toml = db.meta("config_toml")?.unwrap_or_default();
                 let cart = config::Config::from_toml_str(&toml, "run_meta.config_toml")

@@ -9,6 +9,7 @@ pub mod control;
 pub mod demo;
 pub mod export;
 pub mod fuse;
+pub mod index;
 pub mod ipc;
 pub mod lidar;
 pub mod markers;
@@ -64,8 +65,11 @@ pub enum Command {
     Demo(demo::DemoArgs),
     /// The fusion process: odometry, marker keyframes, the smoother, every frame geo-tagged.
     Fuse(fuse::FuseArgs),
-    /// A run's geo-tagged image database as TUM (evo), a COLMAP text model, or CSV.
+    /// A run's geo-tagged image database as TUM (evo), a COLMAP text model, or CSV; its
+    /// LIDAR map as PLY.
     Export(export::ExportArgs),
+    /// Build the run's localization index (RUN_DIR/localize/) from its final geo-tags.
+    Index(index::IndexArgs),
     /// The daemon's shared-memory services: `ipc listen` subscribes and reports.
     Ipc {
         #[command(subcommand)]
@@ -135,6 +139,7 @@ pub fn run(cli: Cli) -> anyhow::Result<ExitCode> {
         Command::Demo(args) => demo::run(args),
         Command::Fuse(args) => fuse::run(args),
         Command::Export(args) => export::run(args),
+        Command::Index(args) => index::run(args),
         Command::Ipc { cmd } => ipc::run(cmd),
         Command::Lidar { cmd } => lidar::run(cmd),
         Command::Markers { cmd } => markers::run(cmd),

@@ -1,0 +1,435 @@
+//! Matching a query image against the index: its SIFT features, the retrieved candidates,
+//! descriptor matches verified by an essential-matrix RANSAC, and the 2D-3D correspondences
+//! the absolute-pose stage takes, plus the corners of the ArUco markers the query shows.
+//!
+//! Per candidate, every query descriptor is compared with every candidate descriptor (one
+//! f32 matrix product, faer's GEMM: the distance matrix of RootSIFT unit vectors is `2 - 2
+//! dot`), a match is kept when it passes Lowe's ratio test and is mutual (each is the other's
+//! nearest), and the kept matches are verified geometrically: an essential matrix by RANSAC
+//! (OpenCV) on the query's undistorted rays and the candidate's pinhole rays, since both
+//! cameras are calibrated. The verified matches whose database keypoint has a LIDAR point
+//! become correspondences; a query keypoint verified in several candidates keeps its closest
+//! descriptor match. The query's geometry uses undistorted rays; each correspondence carries
+//! the query keypoint's pixel as detected (distorted), which is what the pose stage expects.
+
+use std::collections::HashMap;
+use std::time::Instant;
+
+use faer::linalg::matmul::matmul;
+use faer::{Accum, MatMut, MatRef, Par};
+use nalgebra::Vector3;
+use opencv::core::{Mat, Point2d, Vector};
+use opencv::prelude::*;
+
+use super::absolute_pose::{Correspondence, CorrespondenceOrigin};
+use super::features::{cv, FeatureExtractor, Features, SiftOptions, DESCRIPTOR_LEN, DESCRIPTOR_SCALE};
+use super::index::LocalizationIndex;
+use super::marker_corners::undistort;
+use super::retrieval::retrieve;
+use super::LocalizeError;
+use crate::camera::Intrinsics;
+use crate::markers::MarkerDetector;
+
+/// The matching stage's settings (the gates that decide what reaches the pose stage).
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct MatchOptions {
+    /// The query's features (a 1080p phone image is halved before detection).
+    pub sift: SiftOptions,
+    /// Database images retrieved and verified per query.
+    pub candidates: usize,
+    /// Lowe's ratio: nearest over second-nearest descriptor distance at most.
+    pub ratio: f32,
+    /// Keep only mutual nearest neighbours.
+    pub mutual: bool,
+    /// A candidate needs this many ratio-test matches to be verified at all.
+    pub min_matches: usize,
+    /// Epipolar RANSAC threshold, pixels of the candidate (database) image.
+    pub epipolar_threshold_px: f64,
+    /// RANSAC confidence.
+    pub confidence: f64,
+    /// A candidate with fewer verified matches gives no correspondences.
+    pub min_verified: usize,
+}
+
+impl Default for MatchOptions {
+    fn default() -> Self {
+        MatchOptions {
+            sift: SiftOptions::default(),
+            candidates: 6,
+            ratio: 0.8,
+            mutual: true,
+            min_matches: 12,
+            epipolar_threshold_px: 1.5,
+            confidence: 0.999,
+            min_verified: 12,
+        }
+    }
+}
+
+/// What one candidate gave (the `--json` debugging output).
+#[derive(Debug, Clone, Copy, PartialEq, serde::Serialize)]
+pub struct CandidateMatch {
+    /// Index into the localization index's images.
+    pub image: u32,
+    /// Its frame.
+    pub frame_id: u64,
+    /// Its sensor.
+    pub sensor: u8,
+    /// Retrieval score (VLAD dot product).
+    pub score: f32,
+    /// Matches after the ratio test and the mutual check.
+    pub matches: usize,
+    /// Of which consistent with the essential matrix.
+    pub verified: usize,
+    /// Of which with a 3D point (its correspondences before deduplication).
+    pub with_points: usize,
+}
+
+/// Time per stage of one query, seconds.
+#[derive(Debug, Clone, Copy, Default, PartialEq, serde::Serialize)]
+pub struct MatchTimes {
+    /// SIFT on the query.
+    pub features_s: f64,
+    /// VLAD and retrieval.
+    pub retrieval_s: f64,
+    /// Descriptor matching and verification over the candidates.
+    pub matching_s: f64,
+    /// Marker detection.
+    pub markers_s: f64,
+}
+
+/// The matching stage's answer for one query.
+#[derive(Debug, Clone, PartialEq)]
+pub struct QueryMatches {
+    /// Keypoints found in the query.
+    pub keypoints: usize,
+    /// Per candidate, best retrieval score first.
+    pub candidates: Vec<CandidateMatch>,
+    /// The merged correspondences (one per query keypoint, then four per marker).
+    pub correspondences: Vec<Correspondence>,
+    /// Markers of the index detected in the query.
+    pub markers: Vec<u32>,
+    /// Time per stage.
+    pub times: MatchTimes,
+}
+
+impl QueryMatches {
+    /// The database images the feature correspondences came from.
+    pub fn frames_used(&self) -> Vec<u32> {
+        let mut v: Vec<u32> = self
+            .correspondences
+            .iter()
+            .filter_map(|c| match c.origin {
+                CorrespondenceOrigin::Feature { image } => Some(image),
+                CorrespondenceOrigin::MarkerCorner { .. } => None,
+            })
+            .collect();
+        v.sort_unstable();
+        v.dedup();
+        v
+    }
+}
+
+/// Matches query images against one index, reusing its detector and buffers.
+pub struct QueryMatcher<'a> {
+    index: &'a LocalizationIndex,
+    options: MatchOptions,
+    extractor: FeatureExtractor,
+    detector: Option<MarkerDetector>,
+    candidate: Vec<f32>,
+    dots: Vec<f32>,
+}
+
+impl std::fmt::Debug for QueryMatcher<'_> {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        f.debug_struct("QueryMatcher")
+            .field("options", &self.options)
+            .finish_non_exhaustive()
+    }
+}
+
+/// A verified match: query keypoint, database keypoint, squared descriptor distance.
+#[derive(Debug, Clone, Copy)]
+struct Match {
+    query: usize,
+    database: usize,
+    distance2: f32,
+}
+
+impl<'a> QueryMatcher<'a> {
+    /// A matcher over `index`; `detector` finds the query's markers (`None`: no markers).
+    pub fn new(
+        index: &'a LocalizationIndex,
+        options: MatchOptions,
+        detector: Option<MarkerDetector>,
+    ) -> Result<QueryMatcher<'a>, LocalizeError> {
+        Ok(QueryMatcher {
+            index,
+            options,
+            extractor: FeatureExtractor::new(options.sift)?,
+            detector,
+            candidate: Vec::new(),
+            dots: Vec::new(),
+        })
+    }
+
+    /// The settings in use.
+    pub fn options(&self) -> &MatchOptions {
+        &self.options
+    }
+
+    /// Matches `image` (8-bit gray or BGR, as `camera` took it: distorted) against the index.
+    pub fn match_image(
+        &mut self,
+        image: &Mat,
+        camera: &Intrinsics,
+    ) -> Result<QueryMatches, LocalizeError> {
+        let (w, h) = (image.cols(), image.rows());
+        if (w as u32, h as u32) != (camera.width, camera.height) {
+            return Err(LocalizeError::Image(format!(
+                "the image is {w}x{h}, the camera file describes {}x{}",
+                camera.width, camera.height
+            )));
+        }
+        let t0 = Instant::now();
+        let features = self.extractor.extract(image)?;
+        let t1 = Instant::now();
+        let mut out = QueryMatches {
+            keypoints: features.len(),
+            candidates: Vec::new(),
+            correspondences: Vec::new(),
+            markers: Vec::new(),
+            times: MatchTimes {
+                features_s: (t1 - t0).as_secs_f64(),
+                ..MatchTimes::default()
+            },
+        };
+        if !features.is_empty() && !self.index.images().is_empty() {
+            let vlad = self.index.vocabulary().vlad(&features.descriptors);
+            let retrieved = retrieve(self.index, &vlad, self.options.candidates);
+            let t2 = Instant::now();
+            out.times.retrieval_s = (t2 - t1).as_secs_f64();
+            self.match_candidates(&features, camera, &retrieved, &mut out)?;
+            out.times.matching_s = t2.elapsed().as_secs_f64();
+        }
+        let t3 = Instant::now();
+        self.add_markers(image, &mut out)?;
+        out.times.markers_s = t3.elapsed().as_secs_f64();
+        Ok(out)
+    }
+
+    fn match_candidates(
+        &mut self,
+        features: &Features,
+        camera: &Intrinsics,
+        retrieved: &[super::retrieval::Retrieved],
+        out: &mut QueryMatches,
+    ) -> Result<(), LocalizeError> {
+        let n = features.len();
+        let query = to_f32(&features.descriptors);
+        let query_norm2 = norms2(&query);
+        let pixels: Vec<[f64; 2]> = features
+            .keypoints
+            .iter()
+            .map(|k| [f64::from(k.x), f64::from(k.y)])
+            .collect();
+        let rays = undistort(camera, &pixels);
+        // Per query keypoint: (squared distance, image, database keypoint).
+        let mut best: HashMap<usize, (f32, u32, usize)> = HashMap::new();
+        for r in retrieved {
+            let image = r.image as usize;
+            let info = self.index.images()[image];
+            let db = self.index.descriptors(image);
+            let m = db.len() / DESCRIPTOR_LEN;
+            let mut report = CandidateMatch {
+                image: r.image,
+                frame_id: info.frame_id,
+                sensor: info.sensor,
+                score: r.score,
+                matches: 0,
+                verified: 0,
+                with_points: 0,
+            };
+            if m >= 2 && n >= 2 {
+                self.candidate.clear();
+                self.candidate
+                    .extend(db.iter().map(|&b| f32::from(b) / DESCRIPTOR_SCALE));
+                let matches = self.mutual_matches(&query, &query_norm2, n, m);
+                report.matches = matches.len();
+                let matches: Vec<Match> =
+                    matches.into_iter().filter(|m| rays[m.query].is_some()).collect();
+                if matches.len() >= self.options.min_matches.max(5) {
+                    let keypoints = self.index.keypoints(image);
+                    let verified = self.verify(&matches, &rays, keypoints, &info)?;
+                    report.verified = verified.len();
+                    if verified.len() >= self.options.min_verified {
+                        for mt in verified {
+                            if keypoints[mt.database].point_e().is_none() {
+                                continue;
+                            }
+                            report.with_points += 1;
+                            let e = best.entry(mt.query).or_insert((f32::MAX, 0, 0));
+                            if mt.distance2 < e.0 {
+                                *e = (mt.distance2, r.image, mt.database);
+                            }
+                        }
+                    }
+                }
+            }
+            out.candidates.push(report);
+        }
+        let mut merged: Vec<(usize, (f32, u32, usize))> = best.into_iter().collect();
+        merged.sort_by_key(|(q, _)| *q);
+        for (q, (_, image, db)) in merged {
+            let kp = &features.keypoints[q];
+            let Some(point_e) = self.index.keypoints(image as usize)[db].point_e() else {
+                continue;
+            };
+            out.correspondences.push(Correspondence {
+                pixel: [f64::from(kp.x), f64::from(kp.y)],
+                point_e,
+                origin: CorrespondenceOrigin::Feature { image },
+            });
+        }
+        Ok(())
+    }
+
+    /// Ratio-test (and mutual) matches between the query (`n` rows of `query`) and the
+    /// candidate in `self.candidate` (`m` rows).
+    fn mutual_matches(&mut self, query: &[f32], query_norm2: &[f32], n: usize, m: usize) -> Vec<Match> {
+        let cand_norm2 = norms2(&self.candidate);
+        self.dots.resize(m * n, 0.0);
+        // dots (m x n, column-major: column i holds query i against every candidate row).
+        let lhs = MatRef::from_row_major_slice(&self.candidate[..], m, DESCRIPTOR_LEN);
+        let rhs = MatRef::from_row_major_slice(query, n, DESCRIPTOR_LEN).transpose();
+        let dst = MatMut::from_column_major_slice_mut(&mut self.dots[..], m, n);
+        matmul(dst, Accum::Replace, lhs, rhs, 1.0f32, Par::Seq);
+        let ratio2 = self.options.ratio * self.options.ratio;
+        // Best query per candidate row, for the mutual check.
+        let mut col_best = vec![(f32::MAX, usize::MAX); m];
+        let mut row_best = Vec::with_capacity(n);
+        for i in 0..n {
+            let column = &self.dots[i * m..(i + 1) * m];
+            let (mut d1, mut d2, mut j1) = (f32::MAX, f32::MAX, usize::MAX);
+            for (j, &dot) in column.iter().enumerate() {
+                let d = query_norm2[i] + cand_norm2[j] - 2.0 * dot;
+                if d < d1 {
+                    d2 = d1;
+                    d1 = d;
+                    j1 = j;
+                } else if d < d2 {
+                    d2 = d;
+                }
+                if d < col_best[j].0 {
+                    col_best[j] = (d, i);
+                }
+            }
+            row_best.push((d1, d2, j1));
+        }
+        row_best
+            .into_iter()
+            .enumerate()
+            .filter(|&(i, (d1, d2, j1))| {
+                j1 != usize::MAX
+                    && d1.max(0.0) < ratio2 * d2.max(0.0)
+                    && (!self.options.mutual || col_best[j1].1 == i)
+            })
+            .map(|(i, (d1, _, j1))| Match {
+                query: i,
+                database: j1,
+                distance2: d1.max(0.0),
+            })
+            .collect()
+    }
+
+    /// The matches consistent with one essential matrix between the query's rays and the
+    /// candidate's.
+    fn verify(
+        &self,
+        matches: &[Match],
+        rays: &[Option<Vector3<f64>>],
+        keypoints: &[super::index::KeypointRecord],
+        image: &super::index::IndexedImage,
+    ) -> Result<Vec<Match>, LocalizeError> {
+        let q: Vector<Point2d> = matches
+            .iter()
+            .map(|m| {
+                let r = rays[m.query].unwrap_or_default();
+                Point2d::new(r.x, r.y)
+            })
+            .collect();
+        let d: Vector<Point2d> = matches
+            .iter()
+            .map(|m| {
+                let k = &keypoints[m.database];
+                Point2d::new(
+                    (f64::from(k.x) - image.cx) / image.fx,
+                    (f64::from(k.y) - image.cy) / image.fy,
+                )
+            })
+            .collect();
+        let identity = Mat::from_slice_2d(&[[1.0f64, 0.0, 0.0], [0.0, 1.0, 0.0], [0.0, 0.0, 1.0]])
+            .map_err(cv("Mat::from_slice_2d"))?;
+        let mut mask = Mat::default();
+        let threshold = self.options.epipolar_threshold_px / image.fx.max(image.fy);
+        let e = opencv::calib3d::find_essential_mat_matrix(
+            &q,
+            &d,
+            &identity,
+            opencv::calib3d::RANSAC,
+            self.options.confidence,
+            threshold,
+            &mut mask,
+        )
+        .map_err(cv("findEssentialMat"))?;
+        if e.empty() || mask.empty() {
+            return Ok(Vec::new());
+        }
+        let flags = mask.data_bytes().map_err(cv("Mat::data_bytes"))?;
+        Ok(matches
+            .iter()
+            .zip(flags)
+            .filter(|(_, &f)| f != 0)
+            .map(|(m, _)| *m)
+            .collect())
+    }
+
+    fn add_markers(&mut self, image: &Mat, out: &mut QueryMatches) -> Result<(), LocalizeError> {
+        let Some(detector) = self.detector.as_mut() else {
+            return Ok(());
+        };
+        if self.index.markers().is_empty() {
+            return Ok(());
+        }
+        let found = detector
+            .detect(image)
+            .map_err(|e| LocalizeError::Image(format!("marker detection: {e}")))?;
+        for d in found {
+            let Some(m) = self.index.markers().iter().find(|m| m.id == d.id) else {
+                continue;
+            };
+            out.markers.push(d.id);
+            for (corner, (px, pe)) in d.corners.iter().zip(&m.corners).enumerate() {
+                out.correspondences.push(Correspondence {
+                    pixel: *px,
+                    point_e: *pe,
+                    origin: CorrespondenceOrigin::MarkerCorner {
+                        marker: d.id,
+                        corner: corner as u8,
+                    },
+                });
+            }
+        }
+        Ok(())
+    }
+}
+
+fn to_f32(bytes: &[u8]) -> Vec<f32> {
+    bytes.iter().map(|&b| f32::from(b) / DESCRIPTOR_SCALE).collect()
+}
+
+fn norms2(rows: &[f32]) -> Vec<f32> {
+    rows.chunks_exact(DESCRIPTOR_LEN)
+        .map(|r| r.iter().map(|v| v * v).sum())
+        .collect()
+}
