@@ -30,7 +30,7 @@ use super::features::{cv, FeatureExtractor, Features, SiftOptions};
 use super::index::{
     self, IndexContents, IndexSettings, IndexedImage, KeypointRecord, Manifest, PoseRecord,
 };
-use super::lidar_map::{LidarMap, MapOptions, MapStats, PlatformTrajectory};
+use super::lidar_map::{run_timeline_offset_ns, LidarMap, MapOptions, MapStats, PlatformTrajectory};
 use super::marker_corners::{marker_corners, MarkerInputs};
 use super::points::{keypoint_points, DepthOptions, ImageGeometry};
 use super::selection::{select_frames, SelectionOptions};
@@ -170,7 +170,6 @@ pub fn build_index(
         .meta("platform_height_m")?
         .and_then(|v| v.parse::<f64>().ok())
         .unwrap_or(config.fusion.platform_height_m);
-    let trajectory = PlatformTrajectory::new(&db.platform_poses(Source::Final)?, height_m);
 
     let mut ordered: Vec<&TaggedFrame> = frames.iter().collect();
     ordered.sort_by_key(|t| (t.frame.t_host_ns, t.frame.sensor));
@@ -197,6 +196,12 @@ pub fn build_index(
         "{}: cannot open the frame store: {e}",
         store_dir.display()
     )))?;
+    let rows: Vec<_> = frames.iter().map(|t| t.frame).collect();
+    let trajectory = PlatformTrajectory::new(
+        &db.platform_poses(Source::Final)?,
+        height_m,
+        run_timeline_offset_ns(&rows, &store),
+    );
     let params = DecodeParams::configured(&config.camera);
     let total = selected.len() as u64;
     let t_features = Instant::now();

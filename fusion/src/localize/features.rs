@@ -201,14 +201,18 @@ impl FeatureExtractor {
                 data.len()
             )));
         }
-        // Halving maps pixel centres by x_full = 2 x_half + 0.5 (OpenCV's convention).
+        // OpenCV 4.6's SIFT builds its first octave by doubling the image with INTER_LINEAR,
+        // whose pixel i lies at (i - 0.5) / 2 of the input, but maps keypoints back by i / 2:
+        // every keypoint comes out a quarter pixel right and low (measured on blobs: +0.258
+        // px). Corrected here, then halving maps pixel centres back by x = 2 x_half + 0.5.
+        const SIFT_OFFSET_PX: f32 = 0.25;
         let (scale, shift) = if halve { (2.0f32, 0.5f32) } else { (1.0, 0.0) };
         for i in order.into_iter().take(self.options.max_features) {
             let k = self.keypoints.get(i).map_err(cv("Vector::get"))?;
             let p = k.pt();
             out.keypoints.push(Keypoint {
-                x: p.x * scale + shift,
-                y: p.y * scale + shift,
+                x: (p.x - SIFT_OFFSET_PX) * scale + shift,
+                y: (p.y - SIFT_OFFSET_PX) * scale + shift,
                 size: k.size() * scale,
                 angle: k.angle(),
             });
@@ -256,11 +260,12 @@ mod tests {
     }
 
     #[test]
-    fn a_textured_image_has_keypoints_and_halving_keeps_their_positions() {
-        // Blobs at known places on a flat background: keypoints sit on them at either scale.
+    fn keypoints_sit_on_blobs_to_a_tenth_of_a_pixel_at_full_and_half_resolution() {
+        // Blobs at known places on a flat background: keypoints sit on their centres at
+        // either scale (OpenCV's quarter-pixel offset corrected).
         let mut img =
             Mat::new_rows_cols_with_default(800, 1400, CV_8UC1, Scalar::all(40.0)).expect("mat");
-        let centres = [(200, 200), (700, 400), (1100, 600), (400, 650)];
+        let centres = [(200, 200), (700, 400), (1100, 600), (400, 600)];
         for &(x, y) in &centres {
             imgproc::circle(
                 &mut img,
@@ -288,7 +293,12 @@ mod tests {
                     .iter()
                     .map(|k| (k.x - x as f32).hypot(k.y - y as f32))
                     .fold(f32::MAX, f32::min);
-                assert!(nearest < 1.5, "blob at ({x}, {y}): nearest keypoint {nearest} px");
+                assert!(
+                    nearest < 0.1,
+                    "blob at ({x}, {y}): nearest keypoint {nearest} px (downscale from \
+                     {downscale_from_width}; {:?})",
+                    f.keypoints
+                );
             }
         }
     }

@@ -12,16 +12,25 @@
 //! firing by the trajectory itself is the deskew, with the smoothed trajectory instead of
 //! the odometry's constant-velocity twist.
 //!
+//! The database and the run directory need not share one host timeline: a run fused live
+//! has its database on the daemon's monotonic stamps, while the daemon recorded `lidar.pcap`
+//! and the frame store on the run's timeline (monotonic plus the wall-clock offset sampled at
+//! the start). [`run_timeline_offset_ns`] measures the difference on the frames both hold (a
+//! database row names its frame-store record), and the trajectory is moved onto the capture's
+//! timeline by it; for a run fused offline from its directory it is zero.
+//!
 //! Each voxel keeps the mean of its points (the LIDAR's 15 mm range noise averages down over
 //! the many scans that see a wall) and of their intensities. A voxel of 2 cm resolves the
 //! keypoints' surfaces; [`LidarMap::downsampled`] coarsens it for export.
 
+use std::collections::HashMap;
 use std::path::Path;
 
 use hal::velodyne::Calibration;
 use nalgebra::{Point3, Vector3};
 
-use crate::database::PlatformPoseRow;
+use crate::database::{FrameRow, PlatformPoseRow};
+use hal::record::FrameStore;
 use crate::odometry::capture::{decode_capture, CaptureError, MIN_SCAN_POINTS};
 use crate::odometry::points_from_scan;
 use crate::odometry::voxel::{VoxelHashMap, VoxelKey};
@@ -41,15 +50,25 @@ pub struct MapOptions {
     /// so 128 samples put a firing at most 0.4 ms from its sample, 0.2 mrad in a 0.5 rad/s
     /// turn (4 mm at 20 m).
     pub samples_per_scan: usize,
+    /// A scan is used only when the platform moved at least this far since the last scan
+    /// used (or turned `min_scan_turn_deg`), metres: consecutive scans see the same surfaces
+    /// from 10 cm apart, and standing still adds nothing but time.
+    pub min_scan_motion_m: f64,
+    /// See `min_scan_motion_m`, degrees.
+    pub min_scan_turn_deg: f64,
 }
 
 impl Default for MapOptions {
     fn default() -> Self {
         MapOptions {
-            voxel_m: 0.02,
+            // A keypoint's depth is a plane fitted to ten voxel means: 5 cm voxels resolve the
+            // walls, floors and door recesses, and the plane averages their noise.
+            voxel_m: 0.05,
             min_range_m: 1.0,
             max_range_m: 40.0,
             samples_per_scan: 128,
+            min_scan_motion_m: 0.25,
+            min_scan_turn_deg: 5.0,
         }
     }
 }
@@ -70,9 +89,15 @@ pub struct MapPoint {
 pub struct LidarMap {
     /// Voxel edge the points were accumulated at, metres.
     pub voxel_m: f64,
-    /// One point per occupied voxel, in no particular order.
+    /// One point per occupied voxel, grouped by [`CELL_M`] floor-plan cell.
     pub points: Vec<MapPoint>,
+    /// Per floor-plan cell `(floor(x / CELL_M), floor(y / CELL_M))`, its range of `points`.
+    pub cells: HashMap<(i32, i32), std::ops::Range<usize>>,
 }
+
+/// Edge of the floor-plan cells the map's points are grouped by, metres (what a camera's
+/// view is cut to before its points are projected).
+pub const CELL_M: f64 = 1.0;
 
 /// What building the map did.
 #[derive(Debug, Clone, Copy, Default, PartialEq)]
@@ -81,7 +106,8 @@ pub struct MapStats {
     pub packets: u64,
     /// Scans placed in the map.
     pub scans: usize,
-    /// Scans outside the final trajectory's time span (or too small), left out.
+    /// Scans left out: outside the final trajectory's time span, too small, or taken before
+    /// the platform had moved far enough from the last scan used.
     pub skipped_scans: usize,
     /// Returns accumulated.
     pub returns: u64,
@@ -109,12 +135,17 @@ pub struct PlatformTrajectory {
 }
 
 impl PlatformTrajectory {
-    /// The trajectory of `rows` (any order), the platform `height_m` above the floor.
-    pub fn new(rows: &[PlatformPoseRow], height_m: f64) -> PlatformTrajectory {
+    /// The trajectory of `rows` (any order), the platform `height_m` above the floor, its
+    /// times moved by `offset_ns` (onto the run directory's timeline: see
+    /// [`run_timeline_offset_ns`]).
+    pub fn new(rows: &[PlatformPoseRow], height_m: f64, offset_ns: i64) -> PlatformTrajectory {
         let mut rows: Vec<&PlatformPoseRow> = rows.iter().collect();
         rows.sort_by_key(|r| r.t_host_ns);
         PlatformTrajectory {
-            t_s: rows.iter().map(|r| r.t_host_ns as f64 * 1e-9).collect(),
+            t_s: rows
+                .iter()
+                .map(|r| (r.t_host_ns as i128 + i128::from(offset_ns)) as f64 * 1e-9)
+                .collect(),
             poses: rows.iter().map(|r| r.pose).collect(),
             height_m,
         }
@@ -144,6 +175,25 @@ impl PlatformTrajectory {
         let (a, b) = (self.poses[i - 1], self.poses[i]);
         Some(a.compose(&Pose2::exp(&(a.between(&b).log() * f))))
     }
+}
+
+/// The run directory's host timeline minus the database's, nanoseconds: the median over
+/// `frames` (database rows) of the frame store's stamp of the row's record minus the row's
+/// own stamp. Zero when no frame can be compared (a run without camera).
+pub fn run_timeline_offset_ns(frames: &[FrameRow], store: &FrameStore) -> i64 {
+    let mut d: Vec<i64> = frames
+        .iter()
+        .step_by((frames.len() / 1000).max(1))
+        .filter_map(|f| {
+            let meta = store.meta(usize::try_from(f.store_record).ok()?)?;
+            Some(meta.t_host_ns as i64 - f.t_host_ns as i64)
+        })
+        .collect();
+    if d.is_empty() {
+        return 0;
+    }
+    let mid = d.len() / 2;
+    *d.select_nth_unstable(mid).1
 }
 
 /// Accumulated returns of one voxel (f64 sums: thousands of returns of a wall 40 m from E's
@@ -193,9 +243,23 @@ impl MapBuilder {
         self.returns
     }
 
+    /// Adds every voxel of `other` (a scan's) into this grid.
+    pub fn merge(&mut self, other: &mut MapBuilder) {
+        for (key, c) in other.cells.drain() {
+            let cell = self.cells.entry(key).or_default();
+            for k in 0..3 {
+                cell.sum[k] += c.sum[k];
+            }
+            cell.intensity += c.intensity;
+            cell.hits += c.hits;
+        }
+        self.returns += other.returns;
+        other.returns = 0;
+    }
+
     /// The map: one mean point per voxel.
     pub fn finish(self) -> LidarMap {
-        let points = self
+        let points: Vec<MapPoint> = self
             .cells
             .values()
             .map(|c| {
@@ -211,14 +275,35 @@ impl MapBuilder {
                 }
             })
             .collect();
-        LidarMap {
-            voxel_m: self.voxel_m,
-            points,
-        }
+        LidarMap::grouped(self.voxel_m, points)
     }
 }
 
 impl LidarMap {
+    /// A map of `points`, grouped by floor-plan cell.
+    pub fn grouped(voxel_m: f64, mut points: Vec<MapPoint>) -> LidarMap {
+        let cell_of = |p: &MapPoint| {
+            (
+                (f64::from(p.position[0]) / CELL_M).floor() as i32,
+                (f64::from(p.position[1]) / CELL_M).floor() as i32,
+            )
+        };
+        points.sort_by_key(cell_of);
+        let mut cells = HashMap::new();
+        let mut start = 0;
+        for i in 1..=points.len() {
+            if i == points.len() || cell_of(&points[i]) != cell_of(&points[start]) {
+                cells.insert(cell_of(&points[start]), start..i);
+                start = i;
+            }
+        }
+        LidarMap {
+            voxel_m,
+            points,
+            cells,
+        }
+    }
+
     /// Builds the map of the capture at `pcap` (the LIDAR's data packets: UDP to `port`, the
     /// run's `lidar.port`), decoded with `calibration`, placed by `trajectory` (the run's
     /// final platform poses).
@@ -236,6 +321,12 @@ impl LidarMap {
         let clock = decode_capture(pcap, port, calibration, |_| {})?.clock;
         // Pass 2: every return into E.
         let mut builder = MapBuilder::new(options.voxel_m);
+        // A scan's returns are gathered in a small grid of their own first: neighbouring
+        // firings hit the same voxels, and the scan's grid stays in cache while the map's
+        // does not.
+        let mut scan_grid = MapBuilder::new(options.voxel_m);
+        let mut last_used: Option<(f64, f64, f64)> = None;
+        let min_turn = options.min_scan_turn_deg.to_radians();
         let mut stats = MapStats::default();
         let (min2, max2) = (
             options.min_range_m * options.min_range_m,
@@ -258,10 +349,25 @@ impl LidarMap {
                     .map(|p| (p.x, p.y, p.theta.cos(), p.theta.sin()));
                 any |= slot.is_some();
             }
+            let Some((mx, my, mc, ms)) = placements[samples / 2] else {
+                stats.skipped_scans += 1;
+                return;
+            };
             if !any {
                 stats.skipped_scans += 1;
                 return;
             }
+            let heading = ms.atan2(mc);
+            if let Some((lx, ly, lh)) = last_used {
+                let turned = (heading - lh + std::f64::consts::PI)
+                    .rem_euclid(2.0 * std::f64::consts::PI)
+                    - std::f64::consts::PI;
+                if (mx - lx).hypot(my - ly) < options.min_scan_motion_m && turned.abs() < min_turn {
+                    stats.skipped_scans += 1;
+                    return;
+                }
+            }
+            last_used = Some((mx, my, heading));
             stats.scans += 1;
             let scale = (samples - 1) as f64 / span_us;
             let end_offset_us = scan.t_last_us - scan.t_first_us;
@@ -282,8 +388,9 @@ impl LidarMap {
                     y + s * p.x + c * p.y,
                     trajectory.height_m + p.z,
                 );
-                builder.add(&e, f64::from(raw.intensity));
+                scan_grid.add(&e, f64::from(raw.intensity));
             }
+            builder.merge(&mut scan_grid);
         })?;
         stats.packets = decoded.packets;
         stats.returns = builder.returns();
@@ -345,6 +452,7 @@ mod tests {
         let t = PlatformTrajectory::new(
             &[row(1.0, 1.0, 0.0, 0.5), row(0.0, 0.0, 0.0, 0.0)],
             0.9,
+            0,
         );
         let mid = t.at(0.5).expect("inside");
         assert!((mid.theta - 0.25).abs() < 1e-12);
@@ -354,6 +462,10 @@ mod tests {
         assert!(t.at(-0.1).is_none());
         assert!(t.at(1.1).is_none());
         assert_eq!(t.at(1.0).expect("end").x, 1.0);
+        // Moved onto another timeline, the same poses answer at the moved times.
+        let later = PlatformTrajectory::new(&[row(0.0, 0.0, 0.0, 0.0), row(1.0, 1.0, 0.0, 0.5)], 0.9, 2_000_000_000);
+        assert!(later.at(0.5).is_none());
+        assert!((later.at(2.5).expect("inside").theta - 0.25).abs() < 1e-12);
     }
 
     #[test]

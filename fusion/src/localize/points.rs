@@ -18,7 +18,7 @@
 use nalgebra::{Isometry3, Matrix3, Point3, SymmetricEigen, Vector3};
 
 use super::features::Keypoint;
-use super::lidar_map::LidarMap;
+use super::lidar_map::{LidarMap, CELL_M};
 
 /// How keypoints get their depth.
 #[derive(Debug, Clone, Copy, PartialEq)]
@@ -107,7 +107,24 @@ pub fn keypoint_points(
     let mut projected = Vec::new();
     let mut zbuf = vec![f32::INFINITY; w * h];
     let splat = 0.75 * fx.max(fy) as f32 * map.voxel_m as f32;
-    for mp in &map.points {
+    // Only the floor-plan cells that can be in view: near enough, and not wholly behind the
+    // camera (a cell's points lie within half its diagonal plus the storey's height of its
+    // centre at the camera's height).
+    let centre = image.e_from_camera.translation.vector;
+    let axis = image.e_from_camera.rotation * Vector3::z();
+    let half_diagonal = CELL_M * std::f64::consts::FRAC_1_SQRT_2;
+    let behind = half_diagonal + 3.0 * axis.z.abs();
+    let reach = options.max_depth_m + half_diagonal;
+    let cells = map.cells.iter().filter(|((i, j), _)| {
+        let c = Vector3::new(
+            (f64::from(*i) + 0.5) * CELL_M,
+            (f64::from(*j) + 0.5) * CELL_M,
+            centre.z,
+        );
+        let d = c - centre;
+        d.x.hypot(d.y) <= reach && d.dot(&axis) >= -behind
+    });
+    for mp in cells.flat_map(|(_, r)| &map.points[r.clone()]) {
         let [x, y, z] = mp.position;
         let pz = rf[6] * x + rf[7] * y + rf[8] * z + tf[2];
         if !(zmin..=zmax).contains(&pz) {

@@ -50,8 +50,8 @@ mod tests {
     fn the_nearest_rows_come_first() {
         let db = [1.0, 0.0, 0.0, 1.0, 0.6, 0.8, -1.0, 0.0];
         let got = top_k(&db, &[0.8, 0.6], 2);
-        assert_eq!(got.iter().map(|r| r.image).collect::<Vec<_>>(), vec![0, 2]);
-        assert!((got[0].score - 0.8).abs() < 1e-6);
+        assert_eq!(got.iter().map(|r| r.image).collect::<Vec<_>>(), vec![2, 0]);
+        assert!((got[0].score - 0.96).abs() < 1e-6);
         assert_eq!(top_k(&db, &[0.8, 0.6], 10).len(), 4);
         assert!(top_k(&db, &[], 3).is_empty());
     }

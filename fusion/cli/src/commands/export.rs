@@ -9,7 +9,10 @@ use anyhow::{bail, Context};
 use clap::ValueEnum;
 use fusion::database::{Database, Source};
 use fusion::export::{choose_source, colmap, csv, images, ply, tum};
-use fusion::localize::{LidarMap, LocalizationIndex, LocalizeError, MapOptions, PlatformTrajectory};
+use fusion::localize::lidar_map::run_timeline_offset_ns;
+use fusion::localize::{
+    LidarMap, LocalizationIndex, LocalizeError, MapOptions, PlatformTrajectory,
+};
 use hal::record::RunDir;
 
 /// Export format.
@@ -118,7 +121,15 @@ pub fn run(args: ExportArgs) -> anyhow::Result<ExitCode> {
                 max_range_m: cfg.lidar.max_range_m,
                 ..MapOptions::default()
             };
-            let trajectory = PlatformTrajectory::new(&poses, height);
+            let store_dir = RunDir::new(&args.run_dir).camera_dir();
+            let offset_ns = match hal::record::FrameStore::open(&store_dir) {
+                Ok(store) => {
+                    let rows: Vec<_> = db.frames()?;
+                    run_timeline_offset_ns(&rows, &store)
+                }
+                Err(_) => 0,
+            };
+            let trajectory = PlatformTrajectory::new(&poses, height, offset_ns);
             let (map, stats) = LidarMap::build(
                 &RunDir::new(&args.run_dir).lidar_pcap(),
                 cfg.lidar.port,
