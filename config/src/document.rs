@@ -1,12 +1,14 @@
-//! The config as a TOML document with spans: turns parser and serde errors into
-//! [`ConfigError`]s that name key, table and line, and finds the line of any dotted key.
+//! A TOML document of the crate's formats (the cart config, a camera description) with spans:
+//! turns parser and serde errors into [`ConfigError`]s that name key, table and line, and finds
+//! the line of any dotted key.
 //!
 //! serde stops at the first error. To report them all, the deserializer is re-run on a copy of
 //! the spanned tree with each offending key removed (so it takes its default), until it passes.
 
 use std::ops::Range;
 
-use serde::Deserialize;
+use serde::de::DeserializeOwned;
+use serde::{Deserialize, Serialize};
 use toml::de::{DeTable, DeValue};
 use toml::Spanned;
 
@@ -49,17 +51,27 @@ impl<'a> Document<'a> {
     /// Deserializes the config, collecting every unknown key and wrong value. On errors the
     /// returned config has defaults in place of the offending keys.
     pub fn deserialize(&self) -> (Config, Vec<ConfigError>) {
+        self.deserialize_as::<Config>()
+    }
+
+    /// Deserializes the document as any of the crate's TOML formats (the cart config, a camera
+    /// description), collecting every unknown key and wrong value the same way: on errors the
+    /// returned value has defaults in place of the offending keys.
+    pub fn deserialize_as<T>(&self) -> (T, Vec<ConfigError>)
+    where
+        T: DeserializeOwned + Serialize + Default,
+    {
         let mut tree = self.root.clone();
         let mut errors = Vec::new();
         // serde would accept an array for a struct (fields by position): refuse it up front.
-        if let Ok(shape) = toml::Table::try_from(Config::default()) {
+        if let Ok(shape) = toml::Table::try_from(T::default()) {
             self.reject_non_tables(&shape, tree.get_mut(), &mut Vec::new(), &mut errors);
         }
         // Each round removes one key, so the number of keys bounds the rounds.
         let max_rounds = count_keys(self.root.get_ref()) + 1;
         for _ in 0..max_rounds {
             let de = toml::de::Deserializer::from(tree.clone());
-            match Config::deserialize(de) {
+            match T::deserialize(de) {
                 Ok(config) => return (config, errors),
                 Err(e) => {
                     let found = e
@@ -75,7 +87,7 @@ impl<'a> Document<'a> {
                 }
             }
         }
-        (Config::default(), errors)
+        (T::default(), errors)
     }
 
     /// Records and removes every value that is not a table where `shape` (the default config)
@@ -155,6 +167,16 @@ impl<'a> Document<'a> {
             parent = p;
         }
         (self.location(None, false), None)
+    }
+
+    /// True when the document has the dotted key (whatever its value).
+    pub fn has_key(&self, dotted: &str) -> bool {
+        self.find_key(dotted).is_some()
+    }
+
+    /// The document's name, with no line (for what is nowhere in it).
+    pub fn whole(&self) -> Location {
+        self.location(None, false)
     }
 
     /// Key span and value span of a dotted key, when the document has it.

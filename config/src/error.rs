@@ -44,9 +44,11 @@ impl Location {
 /// One problem with a config. `Display` is a single line that starts with `file:line[:column]:`.
 #[derive(Debug, thiserror::Error)]
 pub enum ConfigError {
-    /// The config file could not be read.
-    #[error("cannot read config {}: {source}", path.display())]
+    /// The config file (or camera description) could not be read.
+    #[error("cannot read {what} {}: {source}", path.display())]
     Io {
+        /// What the file is (`config`, `camera description`).
+        what: &'static str,
         /// The file that was to be read.
         path: PathBuf,
         /// What the operating system said.
@@ -86,6 +88,17 @@ pub enum ConfigError {
         key: String,
         /// What was found and what was expected.
         message: String,
+    },
+
+    /// A key the format requires is not in the document.
+    #[error("{}missing key `{key}` ({meaning})", at.prefix())]
+    MissingKey {
+        /// The document (no line: the key is nowhere in it).
+        at: Location,
+        /// Dotted key (`fx`, `camera_matrix`).
+        key: String,
+        /// What the key holds, so the person knows what to add.
+        meaning: String,
     },
 
     /// A number outside its allowed range.
@@ -151,6 +164,7 @@ impl ConfigError {
             ConfigError::Syntax { at, .. }
             | ConfigError::UnknownKey { at, .. }
             | ConfigError::InvalidValue { at, .. }
+            | ConfigError::MissingKey { at, .. }
             | ConfigError::OutOfRange { at, .. }
             | ConfigError::Invalid { at, .. }
             | ConfigError::MissingFile { at, .. } => Some(at),
@@ -163,6 +177,7 @@ impl ConfigError {
             ConfigError::UnknownKey { key, table, .. } if table.is_empty() => Some(key.clone()),
             ConfigError::UnknownKey { key, table, .. } => Some(format!("{table}.{key}")),
             ConfigError::InvalidValue { key, .. }
+            | ConfigError::MissingKey { key, .. }
             | ConfigError::OutOfRange { key, .. }
             | ConfigError::Invalid { key, .. }
             | ConfigError::MissingFile { key, .. } => Some(key.clone()),

@@ -16,6 +16,10 @@
 //! and the binary maps them onto hal types. The camera extrinsic convention that the simulator
 //! and the fusion share is documented in [`camera`].
 //!
+//! [`camera_description`] is the crate's other format: the camera description file of a camera
+//! to localize or simulate (TOML, or OpenCV's FileStorage YAML / JSON), with errors of the
+//! same kind.
+//!
 //! Paths: relative paths are relative to the config file's directory. [`Config::load`] checks
 //! that referenced input files exist and returns the config with every path made absolute;
 //! [`Config::from_toml_str`] leaves paths as written.
@@ -23,6 +27,7 @@
 #![warn(missing_docs)]
 
 pub mod camera;
+pub mod camera_description;
 mod checks;
 mod document;
 pub mod error;
@@ -45,6 +50,7 @@ pub use camera::{
     BayerOrder, CameraBackend, CameraConfig, CameraGuid, SensorConfig, SensorId, SensorsConfig,
     VideoMode,
 };
+pub use camera_description::{CameraDescription, CameraFileFormat};
 pub use error::{ConfigError, ConfigErrors, Location};
 pub use fusion::FusionConfig;
 pub use ipc::IpcConfig;
@@ -106,6 +112,7 @@ impl Config {
     pub fn load(path: impl AsRef<Path>) -> Result<Config, ConfigErrors> {
         let path = path.as_ref();
         let text = std::fs::read_to_string(path).map_err(|source| ConfigError::Io {
+            what: "config",
             path: path.to_owned(),
             source,
         })?;
