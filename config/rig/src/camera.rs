@@ -1,6 +1,7 @@
-//! The configured Ladybug3 head as the HAL's camera model.
+//! The configured Ladybug3 head as the HAL's camera model, and any described camera's lens.
 
 use config::camera::{BayerOrder, CameraConfig, SensorConfig, SensorId, VideoMode};
+use config::camera_description::CameraDescription;
 use hal::ladybug::{BayerPattern, HeadModel, Lens, Mode, SensorModel, SENSORS};
 
 /// A sensor's calibrated lens (at the image size its intrinsics are for).
@@ -13,6 +14,19 @@ pub fn lens_of(s: &SensorConfig) -> Lens {
         cx: s.cx,
         cy: s.cy,
         distortion: s.distortion(),
+    }
+}
+
+/// A camera description's lens (a camera to localize or simulate: a phone, a GoPro).
+pub fn description_lens(c: &CameraDescription) -> Lens {
+    Lens {
+        width: c.width,
+        height: c.height,
+        fx: c.fx,
+        fy: c.fy,
+        cx: c.cx,
+        cy: c.cy,
+        distortion: c.distortion(),
     }
 }
 

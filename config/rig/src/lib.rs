@@ -6,13 +6,13 @@
 //!
 //! - [`camera`]: the Ladybug3 head ([`hal::ladybug::HeadModel`]): lenses, extrinsics, buffer
 //!   order, Bayer layout; the video mode; rescaling the configured intrinsics to another
-//!   image size.
+//!   image size; the lens of a camera description file (a camera to localize or simulate).
 //! - [`lidar`]: the Velodyne model and which calibration a run decodes with.
 
 pub mod camera;
 pub mod lidar;
 
-pub use camera::{bayer_pattern, head_model, lens_of, scale_camera, video_mode};
+pub use camera::{bayer_pattern, description_lens, head_model, lens_of, scale_camera, video_mode};
 pub use lidar::{
     calibration, configured_calibration, velodyne_model, CalibrationChoice, CalibrationError,
 };
