@@ -30,6 +30,24 @@ pub fn description_lens(c: &CameraDescription) -> Lens {
     }
 }
 
+/// A lens as a camera description (to write as a camera file: a simulated camera's).
+pub fn lens_description(lens: &Lens) -> CameraDescription {
+    let [k1, k2, p1, p2, k3] = lens.distortion;
+    CameraDescription {
+        width: lens.width,
+        height: lens.height,
+        fx: lens.fx,
+        fy: lens.fy,
+        cx: lens.cx,
+        cy: lens.cy,
+        k1,
+        k2,
+        p1,
+        p2,
+        k3,
+    }
+}
+
 /// The configured Format7 mode as the HAL's frame layout.
 pub fn video_mode(mode: VideoMode) -> Mode {
     match mode {

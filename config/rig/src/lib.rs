@@ -12,7 +12,10 @@
 pub mod camera;
 pub mod lidar;
 
-pub use camera::{bayer_pattern, description_lens, head_model, lens_of, scale_camera, video_mode};
+pub use camera::{
+    bayer_pattern, description_lens, head_model, lens_description, lens_of, scale_camera,
+    video_mode,
+};
 pub use lidar::{
     calibration, configured_calibration, velodyne_model, CalibrationChoice, CalibrationError,
 };

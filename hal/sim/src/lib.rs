@@ -22,6 +22,8 @@
 //! `floor_z_m`; platform P has its origin at the LIDAR centre, x forward, y left, z up, at
 //! `sensor_height_m` above the floor; the LIDAR's raw frame L is x right, y forward, z up.
 //!
+//! - [`photos`]: query photos of the building from a phone at free 3D poses, the seeded
+//!   query poses the localization benchmark uses, and the phone preset.
 //! - [`camera`]: the Ladybug3 simulator, a [`hal::source::CameraSource`]: the same world,
 //!   trajectory and host timeline, six sensors rendered and encoded as real JPEG frames.
 
@@ -30,6 +32,7 @@
 pub mod aruco;
 pub mod camera;
 pub mod lidar;
+pub mod photos;
 pub mod raycast;
 pub mod rng;
 pub mod run;

@@ -8,6 +8,8 @@
 //!   centre plus independent Gaussian errors per axis (default sigma 12 mm, seeded). This is
 //!   what the fusion takes as landmark priors.
 //! - `camera_frames.csv`: [`CAMERA_FRAMES_HEADER`], each frame's sensors' true poses.
+//! - camera poses as TUM (`t x y z qx qy qz qw`, [`CameraPose`]): the poses query photos were
+//!   rendered from (`truthcart sim photos`' `truth.tum`, `truthcart sim query-poses`).
 //!
 //! Each file's writer and reader live here together, so the format is defined once.
 
@@ -96,6 +98,117 @@ pub fn quaternion_xyzw(r: &[[f64; 3]; 3]) -> [f64; 4] {
     let n = (q[0] * q[0] + q[1] * q[1] + q[2] * q[2] + q[3] * q[3]).sqrt();
     let sign = if q[3] < 0.0 { -1.0 } else { 1.0 };
     q.map(|v| sign * v / n)
+}
+
+/// The rotation matrix (row-major) of a quaternion `[x, y, z, w]`, normalised first: the
+/// inverse of [`quaternion_xyzw`]. `None` for a (near) zero or non-finite quaternion.
+pub fn rotation_from_xyzw(q: [f64; 4]) -> Option<[[f64; 3]; 3]> {
+    let n = (q[0] * q[0] + q[1] * q[1] + q[2] * q[2] + q[3] * q[3]).sqrt();
+    if !(n.is_finite() && n > 1e-9) {
+        return None;
+    }
+    let [x, y, z, w] = q.map(|v| v / n);
+    Some([
+        [
+            1.0 - 2.0 * (y * y + z * z),
+            2.0 * (x * y - z * w),
+            2.0 * (x * z + y * w),
+        ],
+        [
+            2.0 * (x * y + z * w),
+            1.0 - 2.0 * (x * x + z * z),
+            2.0 * (y * z - x * w),
+        ],
+        [
+            2.0 * (x * z - y * w),
+            2.0 * (y * z + x * w),
+            1.0 - 2.0 * (x * x + y * y),
+        ],
+    ])
+}
+
+/// A camera's full pose in E at a time: a query photo's (`truthcart sim photos`), a
+/// localized image's. Camera frame x right, y down, z forward (OpenCV).
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct CameraPose {
+    /// Time or index of the pose (a TUM line's `t`), seconds.
+    pub t_s: f64,
+    /// Optical centre in E, metres.
+    pub centre: [f64; 3],
+    /// Rotation E-from-camera, row-major (its columns are the camera's axes in E).
+    pub r_e_c: [[f64; 3]; 3],
+}
+
+impl CameraPose {
+    /// The camera's optical axis (its z) in E.
+    pub fn optical_axis(&self) -> [f64; 3] {
+        [self.r_e_c[0][2], self.r_e_c[1][2], self.r_e_c[2][2]]
+    }
+
+    /// A point of E in the camera frame.
+    pub fn to_camera(&self, p_e: [f64; 3]) -> [f64; 3] {
+        let d = [0, 1, 2].map(|k| p_e[k] - self.centre[k]);
+        // R_C_E = R_E_C^T.
+        [0, 1, 2].map(|j| (0..3).map(|i| self.r_e_c[i][j] * d[i]).sum::<f64>())
+    }
+}
+
+/// Writes camera poses as TUM lines (`t x y z qx qy qz qw`, the pose of the camera in E, camera
+/// frame x right, y down, z forward) after a `#` header line.
+pub fn write_camera_poses_tum<W: Write>(out: &mut W, poses: &[CameraPose]) -> io::Result<()> {
+    writeln!(
+        out,
+        "# t x y z qx qy qz qw (camera in environment E; camera x right, y down, z forward)"
+    )?;
+    for p in poses {
+        let q = quaternion_xyzw(&p.r_e_c);
+        writeln!(
+            out,
+            "{} {:.9} {:.9} {:.9} {:.12} {:.12} {:.12} {:.12}",
+            p.t_s, p.centre[0], p.centre[1], p.centre[2], q[0], q[1], q[2], q[3]
+        )?;
+    }
+    Ok(())
+}
+
+/// Reads camera poses from a TUM file (`t x y z qx qy qz qw` per line; `#` comments and blank
+/// lines skipped), in file order. A line that is not eight finite numbers with a non-zero
+/// quaternion, or a file without a pose, is an error naming the file and the line.
+pub fn read_camera_poses_tum(path: &Path) -> Result<Vec<CameraPose>, TruthReadError> {
+    let text =
+        std::fs::read_to_string(path).map_err(|e| TruthReadError::new(path, 0, e.to_string()))?;
+    let mut out = Vec::new();
+    for (i, l) in text.lines().enumerate() {
+        let l = l.trim();
+        if l.starts_with('#') || l.is_empty() {
+            continue;
+        }
+        let fields: Vec<&str> = l.split_whitespace().collect();
+        let v: Vec<f64> = fields
+            .iter()
+            .filter_map(|x| x.parse::<f64>().ok())
+            .filter(|x| x.is_finite())
+            .collect();
+        if fields.len() != 8 || v.len() != 8 {
+            return Err(TruthReadError::new(
+                path,
+                i + 1,
+                format!("expected 8 numbers `t x y z qx qy qz qw`, found `{l}`"),
+            ));
+        }
+        let r_e_c = rotation_from_xyzw([v[4], v[5], v[6], v[7]]).ok_or_else(|| {
+            TruthReadError::new(path, i + 1, "the quaternion qx qy qz qw is zero")
+        })?;
+        out.push(CameraPose {
+            t_s: v[0],
+            centre: [v[1], v[2], v[3]],
+            r_e_c,
+        });
+    }
+    if out.is_empty() {
+        return Err(TruthReadError::new(path, 0, "no pose in the file"));
+    }
+    Ok(out)
 }
 
 /// The header of `camera_frames.csv`: one row per frame and sensor, the sensor's true pose in

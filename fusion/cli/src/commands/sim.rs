@@ -1,16 +1,19 @@
 //! `truthcart sim`: the simulated building, cart run and sensors (the sim crate).
 
 use std::net::SocketAddr;
-use std::path::PathBuf;
+use std::path::{Path, PathBuf};
 use std::process::ExitCode;
 
+use ::sim::photos;
 use ::sim::{write_run, SimRunConfig, World};
 use anyhow::{bail, Context};
 use clap::Subcommand;
+use config::CameraDescription;
 use hal::pcap::PcapLidarSource;
-use hal::record::RunDir;
+use hal::record::{RunDir, TruthDir};
 use hal::source::{stream_lidar, StreamConfig};
 use hal::velodyne::{Model, DATA_PORT};
+use indicatif::{ProgressBar, ProgressStyle};
 
 /// `truthcart sim ...`
 #[derive(Debug, Subcommand)]
@@ -89,6 +92,52 @@ pub enum SimCommand {
         /// Cart configuration whose camera intrinsics to use (default: the built-in one).
         #[arg(long)]
         config: Option<PathBuf>,
+    },
+    /// Render query photos of a simulated run's building from given camera poses: what a phone
+    /// (or any described camera) sees, with its lens distortion, sensor noise and its own
+    /// exposure and white balance; writes DIR/NNNN.png (pose order, from 0000), DIR/truth.tum
+    /// (the poses as rendered) and DIR/camera.toml (the camera description).
+    Photos {
+        /// The simulated run (its truth/world.toml is the building).
+        #[arg(long)]
+        run: PathBuf,
+        /// Camera poses, TUM lines `t x y z qx qy qz qw`: the optical centre and orientation in
+        /// E, camera frame x right, y down, z forward (`truthcart sim query-poses` draws them).
+        #[arg(long)]
+        poses: PathBuf,
+        /// The camera: a camera description file (TOML, or OpenCV FileStorage YAML / JSON), or
+        /// `phone` for the built-in phone (1920x1080, 65 deg horizontal field of view, mild
+        /// distortion).
+        #[arg(long)]
+        camera: String,
+        /// Output directory (created if needed).
+        #[arg(long)]
+        out: PathBuf,
+        /// Seed of each photo's exposure, white balance and noise: the same seed writes the
+        /// same bytes.
+        #[arg(long, default_value_t = 1)]
+        seed: u64,
+        /// Rendering threads (0 = one per available core).
+        #[arg(long, default_value_t = 0)]
+        threads: usize,
+    },
+    /// Draw seeded query poses along a simulated run's path, the localization benchmark's
+    /// distribution (within 0.6 m of the cart's path, 1.0-1.9 m above the floor, heading within
+    /// 60 deg of the path either way, pitch within 15 deg, roll within 5 deg, clear of walls),
+    /// as TUM lines for `truthcart sim photos --poses`.
+    QueryPoses {
+        /// The simulated run (truth/world.toml and truth/platform.tum).
+        #[arg(long)]
+        run: PathBuf,
+        /// How many poses.
+        #[arg(long)]
+        count: usize,
+        /// Seed: the same seed draws the same poses.
+        #[arg(long, default_value_t = 1)]
+        seed: u64,
+        /// The pose file (TUM) to write.
+        #[arg(long)]
+        out: PathBuf,
     },
     /// Send a run's LIDAR packets as real UDP datagrams, at the pace they were recorded (or
     /// N times it), to a live `truthcart acquire` or any receiver.
@@ -216,6 +265,82 @@ fn marker_range(
     Ok(ExitCode::SUCCESS)
 }
 
+/// The truth of a simulated run, or why `run` is not one.
+fn simulated_truth(run: &Path) -> anyhow::Result<TruthDir> {
+    let truth = RunDir::new(run).truth();
+    if !truth.world_toml().is_file() {
+        bail!(
+            "{}: not a simulated run (no {})",
+            run.display(),
+            truth.world_toml().display()
+        );
+    }
+    Ok(truth)
+}
+
+/// The camera of `sim photos --camera`: the phone preset or a camera description file.
+fn photo_camera(camera: &str) -> anyhow::Result<CameraDescription> {
+    if camera == "phone" {
+        return Ok(rig::lens_description(&photos::phone_lens()));
+    }
+    CameraDescription::load(camera).map_err(|e| anyhow::anyhow!("{e}"))
+}
+
+fn sim_photos(
+    run: &Path,
+    poses: &Path,
+    camera: &str,
+    out: &Path,
+    seed: u64,
+    threads: usize,
+) -> anyhow::Result<ExitCode> {
+    let camera = photo_camera(camera)?;
+    let truth = simulated_truth(run)?;
+    let world = World::load(truth.world_toml())?;
+    let poses = ::sim::truth::read_camera_poses_tum(poses)?;
+    let lens = rig::description_lens(&camera);
+    let threads = match threads {
+        0 => std::thread::available_parallelism().map_or(1, |n| n.get()),
+        n => n,
+    };
+    let bar = ProgressBar::new(poses.len() as u64);
+    bar.set_style(
+        ProgressStyle::with_template("rendering {bar:40} {pos}/{len} photos [{elapsed_precise}]")
+            .unwrap_or_else(|_| ProgressStyle::default_bar()),
+    );
+    let summary = photos::render_photos(&world, &lens, &poses, out, seed, threads, |n| {
+        bar.set_position(n as u64)
+    })?;
+    bar.finish_and_clear();
+    let camera_toml = out.join(photos::CAMERA_TOML);
+    std::fs::write(&camera_toml, camera.to_toml())
+        .with_context(|| format!("writing {}", camera_toml.display()))?;
+    println!(
+        "wrote {} photos {}x{} ({:.1} deg horizontal field of view) to {}: {:.2} s per photo rendering on {threads} threads, {:.1} s in all",
+        summary.photos,
+        camera.width,
+        camera.height,
+        camera.horizontal_fov_deg(),
+        out.display(),
+        summary.render_s_per_photo,
+        summary.wall_s
+    );
+    Ok(ExitCode::SUCCESS)
+}
+
+fn sim_query_poses(run: &Path, count: usize, seed: u64, out: &Path) -> anyhow::Result<ExitCode> {
+    if count == 0 {
+        bail!("--count 0: ask for at least one pose");
+    }
+    let truth = simulated_truth(run)?;
+    let poses = photos::query_poses_of_run(&truth, count, seed)?;
+    let mut text = Vec::new();
+    ::sim::truth::write_camera_poses_tum(&mut text, &poses)?;
+    std::fs::write(out, text).with_context(|| format!("writing {}", out.display()))?;
+    println!("wrote {} query poses to {}", poses.len(), out.display());
+    Ok(ExitCode::SUCCESS)
+}
+
 /// Runs a `truthcart sim` subcommand.
 pub fn run(cmd: SimCommand) -> anyhow::Result<ExitCode> {
     match cmd {
@@ -303,6 +428,20 @@ pub fn run(cmd: SimCommand) -> anyhow::Result<ExitCode> {
             id,
             config.as_deref(),
         ),
+        SimCommand::Photos {
+            run,
+            poses,
+            camera,
+            out,
+            seed,
+            threads,
+        } => sim_photos(&run, &poses, &camera, &out, seed, threads),
+        SimCommand::QueryPoses {
+            run,
+            count,
+            seed,
+            out,
+        } => sim_query_poses(&run, count, seed, &out),
         SimCommand::Stream {
             input,
             to,
