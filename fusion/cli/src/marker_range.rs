@@ -44,6 +44,7 @@ pub fn stand(id: u32, side_m: f64, centre_height_m: f64) -> World {
             scale_m: 1.5,
             reflectivity: 0.6,
             tint: [1.05, 1.0, 0.9],
+            baseboard_m: 0.0,
         }],
         walls: vec![Wall {
             name: "stand".to_owned(),

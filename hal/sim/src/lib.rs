@@ -45,5 +45,5 @@ pub use lidar::{LidarSimConfig, LidarSimulator};
 pub use raycast::{Hit, RayCaster, Surface};
 pub use run::{write_run, HostTimeline, RunSummary, SimError, SimRunConfig};
 pub use trajectory::{PlatformState, Trajectory, TrajectoryConfig, TrajectoryError};
-pub use world::{Marker, Poster, Texture, TextureKind, Wall, World, WorldError};
+pub use world::{Marker, Poster, PosterKind, Texture, TextureKind, Wall, World, WorldError};
 pub use world_file::WorldFileError;

@@ -20,10 +20,11 @@
 //! [[textures]]             # procedural textures
 //! id = 1
 //! name = "painted wall"    # optional
-//! kind = "noise"           # plain | stripes | bricks | noise
-//! scale_m = 1.5            # feature size (default 0.5)
+//! kind = "noise"           # plain | stripes | bricks | noise | tiles | ceiling_tiles
+//! scale_m = 1.5            # feature size; the tile side of tiles and ceiling_tiles (default 0.5)
 //! reflectivity = 0.6       # 0..1: LIDAR intensity, image brightness
 //! tint = [1.05, 1.0, 0.9]  # camera colour (red, green, blue), 0..2, default [1, 1, 1]
+//! baseboard_m = 0.1        # dark baseboard at the foot of walls, metres (default 0: none)
 //!
 //! [[walls]]                # a vertical wall: a polyline extruded from the floor
 //! name = "outer"           # used in error messages
@@ -40,7 +41,7 @@
 //! normal = [0.0, 1.0]      # unit, out of the wall, perpendicular to it
 //! side_m = 0.082           # default 0.082
 //!
-//! [[posters]]              # posters and signs: seeded procedural artwork, camera only
+//! [[posters]]              # items flat on a wall: seeded procedural artwork, camera only
 //! name = "poster 1"        # used in error messages
 //! x_m = -1.0               # centre, on a wall (within 0.01 m)
 //! y_m = 0.2
@@ -48,13 +49,17 @@
 //! normal = [0.0, 1.0]      # unit, out of the wall
 //! width_m = 0.6
 //! tall_m = 0.84
-//! seed = 1                 # the artwork (default 0)
+//! seed = 1                 # the artwork, with the item's position (default 0)
+//! kind = "poster"          # poster | door | sign | notice_board | fire_extinguisher |
+//!                          # fire_alarm | exit_sign | switch | outlet (default poster)
+//! text = "B-214"           # lettering of a sign or exit sign (default: seeded)
 //! ```
 //!
 //! Doors and alcoves are notches in a wall's polyline, pillars small closed polylines.
 //! Loading rejects, naming the item: unknown keys (with the line), a wall that intersects
 //! itself or has a zero-length segment, duplicate marker ids, a marker or poster off every wall, a
-//! texture that is not defined, and a path leg that passes through a wall.
+//! poster that covers a marker, a texture that is not defined, and a path leg that passes
+//! through a wall.
 
 use std::path::{Path, PathBuf};
 

@@ -1,23 +1,27 @@
-//! What the camera sees on a surface: albedo (0..1, per colour channel) at a point of a wall,
-//! the floor or the ceiling, including the decals on the walls (ArUco markers, posters).
+//! What the camera sees on a surface: albedo (0..1, per colour channel; light fixtures more)
+//! at a point of a wall, the floor or the ceiling, including the decals on the walls (ArUco
+//! markers, and the posters, doors, signs and fire equipment of [`super::artwork`]).
 //!
 //! Procedural textures are *baked* once into small tileable images (value noise, 256 x 256)
 //! and looked up bilinearly, because evaluating noise per pixel would cost more than the rest
-//! of the renderer; stripes and bricks are cheap closed forms over that noise. Posters are
-//! baked into their own images at 400 px per metre. Markers are evaluated exactly from their
-//! cell grid ([`super::super::aruco`]) because their corners are ground truth.
+//! of the renderer. Two independent tiles at an irrational ratio of scales are mixed, because
+//! one tile alone repeats every few metres and repeated patterns are exactly what makes
+//! indoor localization fail. Stripes, bricks, floor tiles (grout, per-tile shade, accent
+//! tiles, stains) and ceiling panels (grid, lights, vents, stains, sprinklers) are cheap
+//! closed forms over that noise, with a hash per tile so that no stretch of floor or ceiling
+//! is a copy of another. Markers are evaluated exactly from their cell grid
+//! ([`super::super::aruco`]) because their corners are ground truth.
 
 use super::super::aruco;
 use super::super::raycast::RayCaster;
 use super::super::rng::{mix64, Rng};
-use super::super::world::{TextureKind, World};
+use super::super::world::{Texture, TextureKind, World};
+use super::artwork::Artwork;
 
 /// Side of a baked noise tile, texels (a power of two: wrapping is a mask).
 const TILE: usize = 256;
 /// Noise features per tile side: a feature (`scale_m`) is `TILE / FEATURES` texels.
 const FEATURES: usize = 16;
-/// Poster artwork resolution, texels per metre.
-const POSTER_TEXELS_PER_M: f64 = 400.0;
 /// White paper around a marker's black square, in marker cells per side (the quiet zone a
 /// detector needs to find the square's outer edge).
 pub const MARKER_MARGIN_CELLS: f64 = 2.0;
@@ -34,7 +38,7 @@ struct BakedTexture {
     kind: TextureKind,
     /// Texture coordinates per metre of the noise tile (tile texels per metre).
     texels_per_m: f64,
-    /// Stripe width or brick course height, metres.
+    /// Stripe width, brick course height or tile side, metres.
     scale_m: f64,
     /// Its reciprocal (a multiply per pixel instead of a divide).
     inv_scale: f64,
@@ -42,64 +46,129 @@ struct BakedTexture {
     colour: Rgb,
     /// Multiplicative noise around 1.0, `TILE * TILE`.
     noise: Vec<f32>,
+    /// A second, independent noise tile, looked up at [`DETAIL_RATIO`] of the first's scale
+    /// with its axes swapped: the sum of the two never repeats within a building, where one
+    /// tile alone repeats every `FEATURES` features (4.8 m of carpet).
+    detail: Vec<f32>,
+    /// Per-texture hash seed of the tile and panel patterns.
+    seed: u64,
+    /// Baseboard height on walls, metres (0 = none).
+    baseboard_m: f64,
+}
+
+/// Scale of the detail tile relative to the noise tile: the golden ratio's inverse, as far
+/// from any ratio of small integers as a number can be.
+const DETAIL_RATIO: f64 = 0.618_034;
+/// Grout joint of floor tiles, share of the tile side.
+const GROUT: f64 = 0.025;
+/// Width of a suspended ceiling's metal grid, metres.
+const CEILING_GRID_M: f64 = 0.024;
+/// Baseboard colour (a dark rubber cove base) and its lighter top lip, albedo.
+const BASEBOARD: Rgb = [0.1, 0.095, 0.09];
+const BASEBOARD_LIP: Rgb = [0.17, 0.165, 0.16];
+
+/// A hash's top 24 bits as a uniform 0..1.
+#[inline]
+fn unit(h: u64) -> f32 {
+    (h >> 40) as f32 / (1u64 << 24) as f32
 }
 
 impl BakedTexture {
-    fn bake(kind: TextureKind, scale_m: f64, reflectivity: f64, tint: [f64; 3], seed: u64) -> Self {
+    fn bake(texture: &Texture, seed: u64) -> Self {
+        let (kind, scale_m) = (texture.kind, texture.scale_m);
         // Two octaves of value noise on a wrapping lattice: features at scale_m, detail at a
         // quarter of it. Plain surfaces keep a faint grain (real paint is never flat, and a
         // perfectly flat image region would give the JPEG encoder an unrealistically easy
-        // time).
+        // time). Tiles and panels carry their own pattern; the noise is their speckle.
         let amplitude = match kind {
             TextureKind::Plain => 0.04,
             TextureKind::Noise => 0.35,
             TextureKind::Stripes | TextureKind::Bricks => 0.12,
+            TextureKind::Tiles | TextureKind::CeilingTiles => 0.15,
         };
-        let coarse = lattice(FEATURES, seed);
-        let fine = lattice(FEATURES * 4, seed ^ 0xF1AE);
-        let mut noise = vec![0f32; TILE * TILE];
-        for (i, n) in noise.iter_mut().enumerate() {
-            let (x, y) = ((i % TILE) as f64, (i / TILE) as f64);
-            let c = sample_lattice(
-                &coarse,
-                FEATURES,
-                x / (TILE / FEATURES) as f64,
-                y / (TILE / FEATURES) as f64,
-            );
-            let f = sample_lattice(
-                &fine,
-                FEATURES * 4,
-                x / (TILE / FEATURES / 4) as f64,
-                y / (TILE / FEATURES / 4) as f64,
-            );
-            *n = (1.0 + amplitude * ((c - 0.5) * 1.6 + (f - 0.5) * 0.6)) as f32;
-        }
+        // The noise of tiles and panels is a speckle much finer than the tile.
+        let feature_m = match kind {
+            TextureKind::Tiles | TextureKind::CeilingTiles => scale_m / 8.0,
+            _ => scale_m,
+        };
+        let tile = |seed: u64| {
+            let coarse = lattice(FEATURES, seed);
+            let fine = lattice(FEATURES * 4, seed ^ 0xF1AE);
+            let mut noise = vec![0f32; TILE * TILE];
+            for (i, n) in noise.iter_mut().enumerate() {
+                let (x, y) = ((i % TILE) as f64, (i / TILE) as f64);
+                let c = sample_lattice(
+                    &coarse,
+                    FEATURES,
+                    x / (TILE / FEATURES) as f64,
+                    y / (TILE / FEATURES) as f64,
+                );
+                let f = sample_lattice(
+                    &fine,
+                    FEATURES * 4,
+                    x / (TILE / FEATURES / 4) as f64,
+                    y / (TILE / FEATURES / 4) as f64,
+                );
+                *n = (1.0 + amplitude * ((c - 0.5) * 1.6 + (f - 0.5) * 0.6)) as f32;
+            }
+            noise
+        };
+        let t = texture.tint;
+        let r = texture.reflectivity;
         BakedTexture {
             kind,
-            texels_per_m: (TILE / FEATURES) as f64 / scale_m,
+            texels_per_m: (TILE / FEATURES) as f64 / feature_m,
             scale_m,
             inv_scale: 1.0 / scale_m,
-            colour: [
-                (reflectivity * tint[0]) as f32,
-                (reflectivity * tint[1]) as f32,
-                (reflectivity * tint[2]) as f32,
-            ],
-            noise,
+            colour: [(r * t[0]) as f32, (r * t[1]) as f32, (r * t[2]) as f32],
+            noise: tile(seed),
+            detail: tile(mix64(seed ^ 0xDE7A11)),
+            seed: mix64(seed ^ 0x7113),
+            baseboard_m: texture.baseboard_m,
         }
     }
 
-    /// Albedo of channel `ch` at surface coordinates (`s`, `t`) metres.
+    /// Albedo of channel `ch` at surface coordinates (`s`, `t`) metres, `above_floor_m` above
+    /// the floor (walls; the floor and ceiling pass infinity).
     #[inline]
-    fn albedo(&self, s: f64, t: f64, ch: usize) -> f32 {
-        let n = bilinear_wrap(&self.noise, s * self.texels_per_m, t * self.texels_per_m);
-        let pattern = match self.kind {
-            TextureKind::Plain | TextureKind::Noise => 1.0,
+    fn albedo(&self, s: f64, t: f64, above_floor_m: f64, ch: usize) -> f32 {
+        self.albedo_rgb(s, t, above_floor_m)[ch]
+    }
+
+    /// Albedo per channel at surface coordinates (`s`, `t`) metres, `above_floor_m` above the
+    /// floor.
+    #[inline]
+    fn albedo_rgb(&self, s: f64, t: f64, above_floor_m: f64) -> Rgb {
+        if above_floor_m < self.baseboard_m {
+            return if above_floor_m > self.baseboard_m - 0.012 {
+                BASEBOARD_LIP
+            } else {
+                BASEBOARD
+            };
+        }
+        let k = self.texels_per_m;
+        let n1 = bilinear_wrap(&self.noise, s * k, t * k);
+        let n2 = bilinear_wrap(
+            &self.detail,
+            t * k * DETAIL_RATIO + 37.1,
+            s * k * DETAIL_RATIO + 11.3,
+        );
+        // The mix of two has 0.7 of one tile's contrast: restore it.
+        let n = 1.0 + 1.4 * (0.55 * (n1 - 1.0) + 0.45 * (n2 - 1.0));
+        let c = self.colour;
+        match self.kind {
+            TextureKind::Plain | TextureKind::Noise if above_floor_m.is_finite() => {
+                let m = self.wall_mark(s, above_floor_m);
+                [0, 1, 2].map(|k| c[k] * n * m[k])
+            }
+            TextureKind::Plain | TextureKind::Noise => c.map(|v| v * n),
             TextureKind::Stripes => {
-                if floor_i64(s * self.inv_scale) & 1 == 0 {
+                let p = if floor_i64(s * self.inv_scale) & 1 == 0 {
                     1.15
                 } else {
                     0.8
-                }
+                };
+                c.map(|v| v * n * p)
             }
             TextureKind::Bricks => {
                 let course_f = t * self.inv_scale;
@@ -109,16 +178,171 @@ impl BakedTexture {
                 let along_i = floor_i64(along);
                 let (fs, ft) = (along - along_i as f64, course_f - course_i as f64);
                 // Mortar joints: 8 % of a brick length, 15 % of a course height.
-                if !(0.04..=0.96).contains(&fs) || !(0.075..=0.925).contains(&ft) {
+                let p = if !(0.04..=0.96).contains(&fs) || !(0.075..=0.925).contains(&ft) {
                     0.55
                 } else {
                     // Each brick a little different.
                     let h = mix64((along_i as u64) ^ ((course_i as u64) << 32));
-                    0.85 + 0.3 * (h >> 40) as f32 / (1u64 << 24) as f32
+                    0.85 + 0.3 * unit(h)
+                };
+                c.map(|v| v * n * p)
+            }
+            TextureKind::Tiles => self.floor_tile(s, t, n),
+            TextureKind::CeilingTiles => self.ceiling_panel(s, t, n),
+        }
+    }
+
+    /// What a painted wall carries besides paint, in about one cell in five of a 0.35 m grid
+    /// (seeded per cell, so no two stretches of wall are alike): scuffs low on the wall, nail
+    /// and screw holes, filled and repainted patches, the residue of tape. A multiplier per
+    /// channel on the paint (1 = none).
+    #[inline]
+    fn wall_mark(&self, s: f64, above_floor_m: f64) -> Rgb {
+        const CELL_M: f64 = 0.35;
+        let (fs, ft) = (s / CELL_M, above_floor_m / CELL_M);
+        let (ci, cj) = (floor_i64(fs), floor_i64(ft));
+        let h = mix64((ci as u64) ^ ((cj as u64) << 32) ^ self.seed ^ 0x5C0F_F000);
+        if unit(h) > 0.2 {
+            return [1.0; 3];
+        }
+        // Metres from the cell's corner, and the mark's centre in the cell.
+        let (u, v) = ((fs - ci as f64) * CELL_M, (ft - cj as f64) * CELL_M);
+        let h2 = mix64(h);
+        let (mx, my) = (
+            CELL_M * (0.25 + 0.5 * f64::from(unit(h2))),
+            CELL_M * (0.25 + 0.5 * f64::from(unit(h2 << 24))),
+        );
+        let (du, dv) = (u - mx, v - my);
+        let size = 0.5 + f64::from(unit(mix64(h2)));
+        match (unit(h2 << 12) * 4.0) as u32 {
+            // A scuff: a soft grey-brown streak, low on the wall where trolleys and feet hit.
+            0 if above_floor_m < 1.1 => {
+                let (a, b) = (0.12 * size, 0.012 * size);
+                let q = (du / a).powi(2) + (dv / b).powi(2);
+                let d = (0.35 * (1.0 - q).max(0.0)) as f32;
+                [1.0 - d, 1.0 - d * 1.05, 1.0 - d * 1.15]
+            }
+            // A nail or screw hole with the filler around it.
+            1 => {
+                let r = (du * du + dv * dv).sqrt();
+                if r < 0.0025 * size {
+                    [0.35; 3]
+                } else if r < 0.009 * size {
+                    [1.07; 3]
+                } else {
+                    [1.0; 3]
                 }
             }
+            // A filled and repainted patch, a shade lighter than the wall around it.
+            2 => {
+                let (a, b) = (0.06 * size, 0.04 * size);
+                if du.abs() < a && dv.abs() < b {
+                    [1.06, 1.06, 1.05]
+                } else {
+                    [1.0; 3]
+                }
+            }
+            // Tape residue: a small greyish rectangle.
+            _ => {
+                if du.abs() < 0.018 * size && dv.abs() < 0.01 * size {
+                    [0.88, 0.87, 0.84]
+                } else {
+                    [1.0; 3]
+                }
+            }
+        }
+    }
+
+    /// A floor tile: grout joints, each tile's own shade, a few accent tiles, and stains
+    /// (the detail tile at a fifth of its scale, where it is highest) across tiles and grout.
+    #[inline]
+    fn floor_tile(&self, s: f64, t: f64, n: f32) -> Rgb {
+        let c = self.colour;
+        let (fs, ft) = (s * self.inv_scale, t * self.inv_scale);
+        let (is, it) = (floor_i64(fs), floor_i64(ft));
+        let (u, v) = (fs - is as f64, ft - it as f64);
+        let base = if u < GROUT || v < GROUT {
+            let grey = (c[0] + c[1] + c[2]) / 3.0 * 0.6;
+            [grey * 1.05, grey, grey * 0.92].map(|g| g * n)
+        } else {
+            let h = mix64((is as u64) ^ ((it as u64) << 32) ^ self.seed);
+            let shade = 0.88 + 0.24 * unit(h);
+            let accent = unit(mix64(h)) < 0.07;
+            let tint = if accent { [0.55, 0.62, 0.75] } else { [1.0; 3] };
+            [0, 1, 2].map(|k| c[k] * tint[k] * shade * n)
         };
-        self.colour[ch] * n * pattern
+        let k = self.texels_per_m * 0.2;
+        let st = bilinear_wrap(&self.detail, s * k + 3.3, t * k + 7.7);
+        let stain = ((st - 1.1) / 0.05).clamp(0.0, 1.0);
+        if stain > 0.0 {
+            let d = [0.3, 0.36, 0.45].map(|x| 1.0 - x * stain);
+            [0, 1, 2].map(|k| base[k] * d[k])
+        } else {
+            base
+        }
+    }
+
+    /// A ceiling panel in its grid: most are fissured acoustic tiles; seeded ones are light
+    /// fixtures (brighter than white: they saturate), vents, water stains or sprinkler heads.
+    #[inline]
+    fn ceiling_panel(&self, s: f64, t: f64, n: f32) -> Rgb {
+        let c = self.colour;
+        let (fs, ft) = (s * self.inv_scale, t * self.inv_scale);
+        let (is, it) = (floor_i64(fs), floor_i64(ft));
+        let (u, v) = (fs - is as f64, ft - it as f64);
+        let g = CEILING_GRID_M * self.inv_scale;
+        if u < g || v < g {
+            return [0.9, 0.9, 0.88];
+        }
+        // The panel's edge sits a little below the grid: a shadow line.
+        let edge = if u < g * 1.6 || v < g * 1.6 {
+            0.78
+        } else {
+            1.0
+        };
+        let h = mix64((is as u64) ^ ((it as u64) << 32) ^ self.seed);
+        let k = unit(h);
+        let (cu, cv) = (u - 0.5 - g / 2.0, v - 0.5 - g / 2.0);
+        if k < 0.12 {
+            let ring = cu.abs().max(cv.abs());
+            if ring > 0.42 {
+                return [0.93, 0.93, 0.92].map(|x| x * edge);
+            }
+            // A prismatic diffuser: bright, with a fine cell pattern.
+            let cell = ((u * 48.0) as i64 + (v * 48.0) as i64) & 1;
+            let l = if cell == 0 { 1.55 } else { 1.75 };
+            return [l, l, l * 0.97];
+        }
+        if k < 0.15 {
+            let ring = cu.abs().max(cv.abs());
+            if ring < 0.4 {
+                let band = (ring * 22.0) as i64;
+                let l = if band & 1 == 1 { 0.45 } else { 0.9 };
+                return [l, l, l];
+            }
+        } else if k < 0.2 {
+            // A water stain: a brownish blot with a darker rim, anywhere on the panel.
+            let h2 = mix64(h);
+            let (sx, sy) = (
+                0.2 + 0.6 * f64::from(unit(h2)),
+                0.2 + 0.6 * f64::from(unit(mix64(h2))),
+            );
+            let r = 0.12 + 0.25 * f64::from(unit(h2 << 20));
+            let d = ((u - sx).powi(2) + (v - sy).powi(2)).sqrt() / r;
+            if d < 1.0 {
+                let rim = if d > 0.85 { 0.8 } else { 0.92 };
+                return [0, 1, 2].map(|k| c[k] * n * rim * [0.95, 0.82, 0.6][k]);
+            }
+        } else if k < 0.24 {
+            let d = (cu * cu + cv * cv).sqrt() * self.scale_m;
+            if d < 0.018 {
+                return [0.25, 0.25, 0.27];
+            }
+            if d < 0.03 {
+                return [0.8, 0.8, 0.82];
+            }
+        }
+        c.map(|x| x * n * edge)
     }
 }
 
@@ -166,8 +390,8 @@ fn bilinear_wrap(tile: &[f32], x: f64, y: f64) -> f32 {
 enum DecalKind {
     /// An ArUco marker: its dictionary id and the side of its black square, metres.
     Marker { id: u32, side_m: f64 },
-    /// A poster: index into [`Appearance::posters`].
-    Poster { art: usize },
+    /// An item's artwork (poster, door, sign, ...): index into [`Appearance::artworks`].
+    Art { art: usize },
 }
 
 /// A flat rectangle on one face of one wall segment, in that segment's coordinates.
@@ -188,94 +412,6 @@ struct Decal {
     normal: [f64; 2],
 }
 
-/// Baked poster artwork, RGB.
-#[derive(Debug, Clone)]
-struct PosterArt {
-    width: usize,
-    height: usize,
-    rgb: Vec<Rgb>,
-}
-
-impl PosterArt {
-    /// Seeded artwork: a paper background, coloured blocks and discs, and rows of dark
-    /// "words". Every seed gives a different poster.
-    fn bake(width_m: f64, tall_m: f64, seed: u64) -> PosterArt {
-        let width = ((width_m * POSTER_TEXELS_PER_M) as usize).max(2);
-        let height = ((tall_m * POSTER_TEXELS_PER_M) as usize).max(2);
-        let mut rng = Rng::new(mix64(seed ^ 0x9057_E125));
-        let colour = |rng: &mut Rng, lo: f64, hi: f64| -> Rgb {
-            [0, 1, 2].map(|_| (lo + (hi - lo) * rng.uniform()) as f32)
-        };
-        let background = colour(&mut rng, 0.6, 0.95);
-        let mut rgb = vec![background; width * height];
-        let (w, h) = (width as f64, height as f64);
-        for _ in 0..6 {
-            let c = colour(&mut rng, 0.05, 0.9);
-            let (x0, y0) = (rng.uniform() * w * 0.8, rng.uniform() * h * 0.8);
-            let (bw, bh) = (
-                w * (0.1 + 0.4 * rng.uniform()),
-                h * (0.05 + 0.3 * rng.uniform()),
-            );
-            fill(
-                &mut rgb,
-                width,
-                |x, y| x >= x0 && x < x0 + bw && y >= y0 && y < y0 + bh,
-                c,
-            );
-        }
-        for _ in 0..4 {
-            let c = colour(&mut rng, 0.05, 0.9);
-            let (cx, cy, r) = (
-                rng.uniform() * w,
-                rng.uniform() * h,
-                w * (0.05 + 0.15 * rng.uniform()),
-            );
-            fill(
-                &mut rgb,
-                width,
-                |x, y| (x - cx).powi(2) + (y - cy).powi(2) < r * r,
-                c,
-            );
-        }
-        // Text: rows of words of random length.
-        let ink = colour(&mut rng, 0.02, 0.2);
-        let line_h = h * 0.035;
-        let mut y = h * 0.62;
-        while y + line_h < h * 0.95 {
-            let mut x = w * 0.08;
-            while x < w * 0.9 {
-                let len = w * (0.04 + 0.12 * rng.uniform());
-                let (x0, x1, y0, y1) = (x, (x + len).min(w * 0.92), y, y + line_h * 0.7);
-                fill(
-                    &mut rgb,
-                    width,
-                    |px, py| px >= x0 && px < x1 && py >= y0 && py < y1,
-                    ink,
-                );
-                x += len + w * 0.03;
-            }
-            y += line_h * 1.6;
-        }
-        PosterArt { width, height, rgb }
-    }
-
-    /// Colour at (`fx`, `fy`) in 0..1 across and down.
-    #[inline]
-    fn at(&self, fx: f64, fy: f64) -> Rgb {
-        let x = ((fx * self.width as f64) as usize).min(self.width - 1);
-        let y = ((fy * self.height as f64) as usize).min(self.height - 1);
-        self.rgb[y * self.width + x]
-    }
-}
-
-fn fill(rgb: &mut [Rgb], width: usize, inside: impl Fn(f64, f64) -> bool, c: Rgb) {
-    for (i, px) in rgb.iter_mut().enumerate() {
-        if inside((i % width) as f64 + 0.5, (i / width) as f64 + 0.5) {
-            *px = c;
-        }
-    }
-}
-
 /// The look of a whole world, indexed like its [`RayCaster`]'s segments.
 #[derive(Debug, Clone)]
 pub struct Appearance {
@@ -293,7 +429,8 @@ pub struct Appearance {
     decals: Vec<Decal>,
     /// Per segment: the heights its decals span (empty range for none).
     decal_z_range: Vec<[f64; 2]>,
-    posters: Vec<PosterArt>,
+    artworks: Vec<Artwork>,
+    floor_z_m: f64,
 }
 
 impl Appearance {
@@ -305,20 +442,19 @@ impl Appearance {
         let mut texture_ids = Vec::new();
         for t in &world.textures {
             texture_ids.push((t.id, textures.len()));
-            textures.push(BakedTexture::bake(
-                t.kind,
-                t.scale_m,
-                t.reflectivity,
-                t.tint,
-                mix64(u64::from(t.id) ^ 0x7E47),
-            ));
+            textures.push(BakedTexture::bake(t, mix64(u64::from(t.id) ^ 0x7E47)));
         }
         if textures.is_empty() {
             textures.push(BakedTexture::bake(
-                TextureKind::Plain,
-                1.0,
-                0.5,
-                [1.0; 3],
+                &Texture {
+                    id: 0,
+                    name: String::new(),
+                    kind: TextureKind::Plain,
+                    scale_m: 1.0,
+                    reflectivity: 0.5,
+                    tint: [1.0; 3],
+                    baseboard_m: 0.0,
+                },
                 0,
             ));
         }
@@ -343,7 +479,7 @@ impl Appearance {
         let segment_texture = segments.iter().map(|s| index_of(s.texture)).collect();
 
         let mut placed: Vec<(usize, Decal)> = Vec::new();
-        let mut posters = Vec::new();
+        let mut artworks = Vec::new();
         let mut place = |p: [f64; 2], normal: [f64; 2], z_m: f64, half: (f64, f64), kind| {
             if let Some((seg, u_m)) = segment_under(caster, p, normal) {
                 let s = &segments[seg];
@@ -378,14 +514,26 @@ impl Appearance {
             );
         }
         for p in &world.posters {
-            let art = posters.len();
-            posters.push(PosterArt::bake(p.width_m, p.tall_m, p.seed));
+            let art = artworks.len();
+            // The file's seed and the item's place: two items with one seed still differ.
+            let place_hash = mix64(
+                p.x_m.to_bits()
+                    ^ p.y_m.to_bits().rotate_left(21)
+                    ^ p.height_m.to_bits().rotate_left(42),
+            );
+            artworks.push(Artwork::bake(
+                p.kind,
+                p.width_m,
+                p.tall_m,
+                &p.text,
+                mix64(p.seed) ^ place_hash,
+            ));
             place(
                 [p.x_m, p.y_m],
                 p.normal,
                 world.floor_z_m + p.height_m,
                 (p.width_m / 2.0, p.tall_m / 2.0),
-                DecalKind::Poster { art },
+                DecalKind::Art { art },
             );
         }
         placed.sort_by_key(|(seg, _)| *seg);
@@ -412,7 +560,8 @@ impl Appearance {
             decal_start,
             decals: placed.into_iter().map(|(_, d)| d).collect(),
             decal_z_range,
-            posters,
+            artworks,
+            floor_z_m: world.floor_z_m,
         }
     }
 
@@ -439,27 +588,64 @@ impl Appearance {
     /// Albedo of channel `ch` on the floor at (`x`, `y`) in E.
     #[inline]
     pub fn floor(&self, x: f64, y: f64, ch: usize) -> f32 {
-        self.textures[self.floor].albedo(x, y, ch)
+        self.textures[self.floor].albedo(x, y, f64::INFINITY, ch)
     }
 
     /// Albedo of channel `ch` on the ceiling at (`x`, `y`) in E.
     #[inline]
     pub fn ceiling(&self, x: f64, y: f64, ch: usize) -> f32 {
-        self.textures[self.ceiling].albedo(x, y, ch)
+        self.textures[self.ceiling].albedo(x, y, f64::INFINITY, ch)
+    }
+
+    /// Albedo per channel on the floor at (`x`, `y`) in E.
+    #[inline]
+    pub fn floor_rgb(&self, x: f64, y: f64) -> Rgb {
+        self.textures[self.floor].albedo_rgb(x, y, f64::INFINITY)
+    }
+
+    /// Albedo per channel on the ceiling at (`x`, `y`) in E.
+    #[inline]
+    pub fn ceiling_rgb(&self, x: f64, y: f64) -> Rgb {
+        self.textures[self.ceiling].albedo_rgb(x, y, f64::INFINITY)
     }
 
     /// Albedo of channel `ch` on segment `seg` at `u_m` metres along it and height `z_m`,
-    /// seen from the side `view_normal` points to, ignoring decals.
+    /// ignoring decals.
     #[inline]
     pub fn wall(&self, seg: u32, u_m: f64, z_m: f64, ch: usize) -> f32 {
         let s = seg as usize;
-        self.textures[self.segment_texture[s]].albedo(self.segment_u0[s] + u_m, z_m, ch)
+        self.textures[self.segment_texture[s]].albedo(
+            self.segment_u0[s] + u_m,
+            z_m,
+            z_m - self.floor_z_m,
+            ch,
+        )
+    }
+
+    /// Albedo per channel on segment `seg` at `u_m` metres along it and height `z_m`,
+    /// ignoring decals.
+    #[inline]
+    pub fn wall_rgb(&self, seg: u32, u_m: f64, z_m: f64) -> Rgb {
+        let s = seg as usize;
+        self.textures[self.segment_texture[s]].albedo_rgb(
+            self.segment_u0[s] + u_m,
+            z_m,
+            z_m - self.floor_z_m,
+        )
     }
 
     /// The decal on segment `seg` at (`u_m`, `z_m`) on the face whose outward normal is
-    /// `face` (the side the ray comes from), if any: its albedo for channel `ch`.
+    /// `face` (the side the ray comes from), if any (and not transparent there): its albedo
+    /// for channel `ch`.
     #[inline]
     pub fn decal(&self, seg: u32, u_m: f64, z_m: f64, face: [f64; 2], ch: usize) -> Option<f32> {
+        self.decal_rgb(seg, u_m, z_m, face).map(|c| c[ch])
+    }
+
+    /// The decal on segment `seg` at (`u_m`, `z_m`) on the face whose outward normal is
+    /// `face`, if any (and not transparent there): its albedo per channel.
+    #[inline]
+    pub fn decal_rgb(&self, seg: u32, u_m: f64, z_m: f64, face: [f64; 2]) -> Option<Rgb> {
         let s = seg as usize;
         let range = self.decal_start[s] as usize..self.decal_start[s + 1] as usize;
         for d in &self.decals[range] {
@@ -472,14 +658,18 @@ impl Appearance {
             if x.abs() > d.half_w_m || d.normal[0] * face[0] + d.normal[1] * face[1] <= 0.0 {
                 continue;
             }
-            return Some(match d.kind {
-                DecalKind::Marker { id, side_m } => marker_albedo(id, side_m, x, y),
-                DecalKind::Poster { art } => {
+            match d.kind {
+                DecalKind::Marker { id, side_m } => {
+                    return Some([marker_albedo(id, side_m, x, y); 3])
+                }
+                DecalKind::Art { art } => {
                     let fx = (x + d.half_w_m) / (2.0 * d.half_w_m);
                     let fy = (y + d.half_h_m) / (2.0 * d.half_h_m);
-                    self.posters[art].at(fx, fy)[ch]
+                    if let Some(c) = self.artworks[art].at(fx, fy) {
+                        return Some(c);
+                    }
                 }
-            });
+            }
         }
         None
     }
@@ -551,24 +741,32 @@ mod tests {
     }
 
     #[test]
-    fn posters_differ_by_seed() {
-        let a = PosterArt::bake(0.6, 0.84, 1);
-        let b = PosterArt::bake(0.6, 0.84, 2);
-        let differ = a.rgb.iter().zip(&b.rgb).filter(|(x, y)| x != y).count();
-        assert!(differ > a.rgb.len() / 4, "{differ}");
-    }
-
-    #[test]
-    fn textures_are_tileable_and_near_their_reflectivity() {
-        let t = BakedTexture::bake(TextureKind::Noise, 0.5, 0.5, [1.0; 3], 3);
+    fn textures_do_not_repeat_and_stay_near_their_reflectivity() {
+        let texture = Texture {
+            id: 0,
+            name: String::new(),
+            kind: TextureKind::Noise,
+            scale_m: 0.5,
+            reflectivity: 0.5,
+            tint: [1.0; 3],
+            baseboard_m: 0.0,
+        };
+        let t = BakedTexture::bake(&texture, 3);
+        // One tile's period does not repeat the texture (the detail tile breaks it).
         let period = TILE as f64 / t.texels_per_m;
-        let (a, b) = (
-            t.albedo(0.123, 0.456, 1),
-            t.albedo(0.123 + period, 0.456 - period, 1),
+        let albedo = |s: f64, u: f64| t.albedo(s, u, f64::INFINITY, 1);
+        let differ = (0..200)
+            .filter(|i| {
+                let (s, u) = (0.37 * *i as f64, 0.11 * *i as f64);
+                (albedo(s, u) - albedo(s + period, u - period)).abs() > 0.01
+            })
+            .count();
+        assert!(
+            differ > 100,
+            "{differ} of 200 points differ one tile period away"
         );
-        assert!((a - b).abs() < 1e-4);
         let mean: f32 = (0..1000)
-            .map(|i| t.albedo(i as f64 * 0.37, i as f64 * 0.11, 1))
+            .map(|i| albedo(i as f64 * 0.37, i as f64 * 0.11))
             .sum::<f32>()
             / 1000.0;
         assert!((mean - 0.5).abs() < 0.08, "{mean}");

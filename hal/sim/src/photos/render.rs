@@ -198,8 +198,8 @@ impl Shot<'_> {
         let light = a + (1.0 - a) * cos as f32;
         let p = [0, 1, 2].map(|k| c[k] + hit.t_m * dir[k]);
         let albedo = match hit.surface {
-            Surface::Floor => [0, 1, 2].map(|ch| app.floor(p[0], p[1], ch)),
-            Surface::Ceiling => [0, 1, 2].map(|ch| app.ceiling(p[0], p[1], ch)),
+            Surface::Floor => app.floor_rgb(p[0], p[1]),
+            Surface::Ceiling => app.ceiling_rgb(p[0], p[1]),
             Surface::Wall { segment } => {
                 self.wall(segment, dir, [hit.normal[0], hit.normal[1]], (col, row))
             }
@@ -238,10 +238,12 @@ impl Shot<'_> {
         let Some((u, z)) = self.on_wall(seg, dir) else {
             return [0.0; 3];
         };
-        let plain = |u: f64, z: f64| [0, 1, 2].map(|ch| app.wall(seg, u, z, ch));
-        if !app.may_have_decal(seg, z) || app.decal(seg, u, z, face, 0).is_none() {
-            return plain(u, z);
+        if !app.may_have_decal(seg, z) {
+            return app.wall_rgb(seg, u, z);
         }
+        let Some(centre) = app.decal_rgb(seg, u, z, face) else {
+            return app.wall_rgb(seg, u, z);
+        };
         // The pixel's footprint from its neighbours' rays; the centre alone at the image edge.
         let neighbour = |c: usize, r: usize| {
             self.ray_e(c, r)
@@ -249,7 +251,7 @@ impl Shot<'_> {
                 .map(|(nu, nz)| (nu - u, nz - z))
         };
         let (Some(right), Some(down)) = (neighbour(col + 1, row), neighbour(col, row + 1)) else {
-            return [0, 1, 2].map(|ch| app.decal(seg, u, z, face, ch).unwrap_or(0.0));
+            return centre;
         };
         let mut sum = [0f32; 3];
         for sy in 0..SUPERSAMPLE {
@@ -260,10 +262,11 @@ impl Shot<'_> {
                     u + ox * right.0 + oy * down.0,
                     z + ox * right.1 + oy * down.1,
                 );
-                for (ch, s) in sum.iter_mut().enumerate() {
-                    *s += app
-                        .decal(seg, uu, zz, face, ch)
-                        .unwrap_or_else(|| app.wall(seg, uu, zz, ch));
+                let c = app
+                    .decal_rgb(seg, uu, zz, face)
+                    .unwrap_or_else(|| app.wall_rgb(seg, uu, zz));
+                for (s, v) in sum.iter_mut().zip(c) {
+                    *s += v;
                 }
             }
         }

@@ -40,8 +40,14 @@ pub enum TextureKind {
     Stripes,
     /// Brick courses `scale_m` high.
     Bricks,
-    /// Value noise with features about `scale_m` across (carpet, concrete).
+    /// Value noise with features about `scale_m` across (carpet, concrete, paint).
     Noise,
+    /// Floor tiles `scale_m` square with grout joints; every tile a little different, a few
+    /// in an accent colour, and stains across them.
+    Tiles,
+    /// A suspended ceiling: acoustic panels `scale_m` square in a metal grid, with light
+    /// fixtures, vents, sprinkler heads and water stains in seeded panels.
+    CeilingTiles,
 }
 
 /// A procedural surface texture.
@@ -64,6 +70,14 @@ pub struct Texture {
     /// the LIDAR ignores it (it sees only `reflectivity`, at 905 nm).
     #[serde(default = "neutral_tint", skip_serializing_if = "is_neutral_tint")]
     pub tint: [f64; 3],
+    /// Height of a dark baseboard along the foot of walls with this texture, metres (0 =
+    /// none); camera only.
+    #[serde(default, skip_serializing_if = "is_zero")]
+    pub baseboard_m: f64,
+}
+
+fn is_zero(v: &f64) -> bool {
+    *v == 0.0
 }
 
 fn neutral_tint() -> [f64; 3] {
@@ -138,10 +152,40 @@ fn default_marker_side_m() -> f64 {
     MARKER_SIDE_M
 }
 
-/// A poster or sign on a wall: a rectangle of seeded procedural artwork (blocks, discs and
-/// lines of "text"), each one different, so that image features can be matched between
-/// frames and against the database later. The camera sees posters; the LIDAR does not (paper
-/// is flush with the wall).
+/// What a [`Poster`] (an item flat on a wall) is: how its artwork is drawn.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default, Serialize, Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum PosterKind {
+    /// A paper poster: a picture, colour blocks, a title and lines of text.
+    #[default]
+    Poster,
+    /// A door in its frame (leaf, handle, hinges, kick plate, vision panel), standing on the
+    /// floor: its centre height is half its height.
+    Door,
+    /// A room sign: a plate with the room number (`text`, else seeded) and a label.
+    Sign,
+    /// A cork notice board with papers pinned to it.
+    NoticeBoard,
+    /// A fire extinguisher on its bracket with the red sign above it.
+    FireExtinguisher,
+    /// A manual fire alarm call point.
+    FireAlarm,
+    /// An exit sign (`text`, else EXIT with an arrow).
+    ExitSign,
+    /// A light switch plate.
+    Switch,
+    /// A power outlet (two sockets on a plate), low on the wall.
+    Outlet,
+}
+
+fn is_default_kind(k: &PosterKind) -> bool {
+    *k == PosterKind::Poster
+}
+
+/// Something flat on a wall that the camera sees and the LIDAR does not (it is flush with the
+/// wall): a poster, a door, a sign, fire equipment ([`PosterKind`]). Its artwork is procedural,
+/// seeded by `seed` and by its position, so that no two are alike and image features can be
+/// matched between frames and against the database later.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields)]
 pub struct Poster {
@@ -162,6 +206,13 @@ pub struct Poster {
     /// Seed of the artwork.
     #[serde(default)]
     pub seed: u64,
+    /// What it is (default: a poster).
+    #[serde(default, skip_serializing_if = "is_default_kind")]
+    pub kind: PosterKind,
+    /// Lettering for kinds that carry some (a sign's room number, an exit sign's words);
+    /// empty = seeded.
+    #[serde(default, skip_serializing_if = "String::is_empty")]
+    pub text: String,
 }
 
 /// The start pose and the waypoints of one loop.
@@ -207,7 +258,7 @@ pub struct World {
     /// The markers.
     #[serde(default)]
     pub markers: Vec<Marker>,
-    /// Posters and signs.
+    /// Posters, doors, signs and fire equipment on the walls.
     #[serde(default)]
     pub posters: Vec<Poster>,
 }
@@ -343,6 +394,14 @@ pub enum WorldError {
         name: String,
         /// What is wrong.
         reason: String,
+    },
+    /// A baseboard height outside 0..=1 m.
+    #[error("texture {id}: baseboard_m = {baseboard_m} is not in 0..=1")]
+    Baseboard {
+        /// The texture id.
+        id: u32,
+        /// The value.
+        baseboard_m: f64,
     },
     /// A texture tint outside 0..=2.
     #[error("texture {id}: tint {tint:?} must have three components in 0..=2")]

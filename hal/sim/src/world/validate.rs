@@ -3,8 +3,11 @@
 //! wall a flat item hangs on.
 
 use super::geometry::{cross, dot, point_segment_distance, segment_intersection, sub};
+use crate::camera::appearance::MARKER_MARGIN_CELLS;
+
 use super::{
-    Wall, World, WorldError, MARKER_NORMAL_TOLERANCE_DEG, MARKER_ON_WALL_TOLERANCE_M, MIN_SEGMENT_M,
+    Marker, Poster, Wall, World, WorldError, MARKER_NORMAL_TOLERANCE_DEG,
+    MARKER_ON_WALL_TOLERANCE_M, MIN_SEGMENT_M,
 };
 
 impl World {
@@ -46,6 +49,12 @@ impl World {
             if !(t.scale_m.is_finite() && t.scale_m > 0.0) {
                 return Err(WorldError::NotFinite {
                     item: format!("texture {} scale_m", t.id),
+                });
+            }
+            if !(0.0..=1.0).contains(&t.baseboard_m) {
+                return Err(WorldError::Baseboard {
+                    id: t.id,
+                    baseboard_m: t.baseboard_m,
                 });
             }
         }
@@ -308,8 +317,30 @@ impl World {
                     p.width_m, p.tall_m, p.height_m, wall.name
                 )));
             }
+            if let Some(m) = self.marker_under(p) {
+                return Err(bad(format!(
+                    "it covers marker {} (paper included): a marker's corners are ground truth \
+                     and must stay visible",
+                    m.id
+                )));
+            }
         }
         Ok(())
+    }
+
+    /// The first marker whose paper (the black square and its white margin) the flat item
+    /// `p` overlaps on the same face of the same wall.
+    fn marker_under(&self, p: &Poster) -> Option<&Marker> {
+        let right = [-p.normal[1], p.normal[0]];
+        self.markers.iter().find(|m| {
+            let d = sub([m.x_m, m.y_m], [p.x_m, p.y_m]);
+            let same_face = dot(m.normal, p.normal) > 0.99 && dot(d, p.normal).abs() < 0.02;
+            let half = m.side_m / 2.0
+                * (1.0 + 2.0 * MARKER_MARGIN_CELLS / crate::aruco::MARKER_CELLS as f64);
+            same_face
+                && dot(d, right).abs() < p.width_m / 2.0 + half
+                && (m.height_m - p.height_m).abs() < p.tall_m / 2.0 + half
+        })
     }
 
     fn validate_path(&self) -> Result<(), WorldError> {
@@ -409,5 +440,25 @@ mod tests {
         w.walls[1].texture = 99;
         let e = w.validate().unwrap_err().to_string();
         assert!(e.contains("wall \"block\" uses texture 99"), "{e}");
+
+        // A door hung over marker 2 (x 6.0 on the outer wall at y 0.2) would hide it.
+        let mut w = World::thesis_hallway();
+        let door = w
+            .posters
+            .iter_mut()
+            .find(|p| p.kind == crate::world::PosterKind::Door)
+            .expect("the hallway has doors");
+        (door.x_m, door.y_m, door.normal) = (6.3, 0.2, [0.0, 1.0]);
+        let name = door.name.clone();
+        let e = w.validate().unwrap_err().to_string();
+        assert!(
+            e.starts_with(&format!("poster \"{name}\": it covers marker 2")),
+            "{e}"
+        );
+
+        let mut w = World::thesis_hallway();
+        w.textures[1].baseboard_m = 3.0;
+        let e = w.validate().unwrap_err().to_string();
+        assert!(e.contains("baseboard_m = 3"), "{e}");
     }
 }
