@@ -1,6 +1,7 @@
-//! The configured Ladybug3 head as the HAL's camera model.
+//! The configured Ladybug3 head as the HAL's camera model, and any described camera's lens.
 
 use config::camera::{BayerOrder, CameraConfig, SensorConfig, SensorId, VideoMode};
+use config::camera_description::CameraDescription;
 use hal::intrinsics::Intrinsics;
 use hal::ladybug::{BayerPattern, HeadModel, Mode, SensorModel, SENSORS};
 
@@ -14,6 +15,37 @@ pub fn intrinsics_of(s: &SensorConfig) -> Intrinsics {
         cx: s.cx,
         cy: s.cy,
         distortion: s.distortion(),
+    }
+}
+
+/// A camera description's lens (a camera to localize or simulate: a phone, a GoPro).
+pub fn description_intrinsics(c: &CameraDescription) -> Intrinsics {
+    Intrinsics {
+        width: c.width,
+        height: c.height,
+        fx: c.fx,
+        fy: c.fy,
+        cx: c.cx,
+        cy: c.cy,
+        distortion: c.distortion(),
+    }
+}
+
+/// A lens as a camera description (to write as a camera file: a simulated camera's).
+pub fn intrinsics_description(lens: &Intrinsics) -> CameraDescription {
+    let [k1, k2, p1, p2, k3] = lens.distortion;
+    CameraDescription {
+        width: lens.width,
+        height: lens.height,
+        fx: lens.fx,
+        fy: lens.fy,
+        cx: lens.cx,
+        cy: lens.cy,
+        k1,
+        k2,
+        p1,
+        p2,
+        k3,
     }
 }
 
