@@ -180,6 +180,11 @@ impl<'a> QueryMatcher<'a> {
         &self.options
     }
 
+    /// The index queries are matched against.
+    pub fn index(&self) -> &'a LocalizationIndex {
+        self.index
+    }
+
     /// Matches `image` (8-bit gray or BGR, as `camera` took it: distorted) against the index.
     pub fn match_image(
         &mut self,

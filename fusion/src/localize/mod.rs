@@ -14,6 +14,7 @@
 //!    plus the corners of the markers the query shows.
 //! 4. **absolute pose** ([`absolute_pose`]): PnP in RANSAC on the correspondences, refined on
 //!    its inliers (`refine`), with its covariance, or the reason it is not sure.
+//! 5. **the query** ([`query`]): the chain for one image file, with its verdict.
 
 pub mod absolute_pose;
 pub mod build;
@@ -24,6 +25,7 @@ pub mod lidar_map;
 pub mod marker_corners;
 pub mod matching;
 pub mod points;
+pub mod query;
 mod refine;
 pub mod retrieval;
 pub mod selection;
@@ -40,6 +42,7 @@ pub use features::{FeatureExtractor, Features, Keypoint, SiftOptions};
 pub use index::LocalizationIndex;
 pub use lidar_map::{LidarMap, MapOptions, PlatformTrajectory};
 pub use matching::{CandidateMatch, MatchOptions, QueryMatcher, QueryMatches};
+pub use query::{localize_image, QueryOutcome, Verdict};
 
 /// A failure building or reading the localization index, or matching a query against it.
 #[derive(Debug, thiserror::Error)]

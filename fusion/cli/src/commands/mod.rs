@@ -12,6 +12,7 @@ pub mod fuse;
 pub mod index;
 pub mod ipc;
 pub mod lidar;
+pub mod localize;
 pub mod markers;
 pub mod odometry;
 pub mod replay;
@@ -70,6 +71,8 @@ pub enum Command {
     Export(export::ExportArgs),
     /// Build the run's localization index (RUN_DIR/localize/) from its final geo-tags.
     Index(index::IndexArgs),
+    /// Localize images of any calibrated camera (a phone, a GoPro) against the run's index.
+    Localize(localize::LocalizeArgs),
     /// The daemon's shared-memory services: `ipc listen` subscribes and reports.
     Ipc {
         #[command(subcommand)]
@@ -138,6 +141,7 @@ pub fn run(cli: Cli) -> anyhow::Result<ExitCode> {
         Command::Config { cmd } => config::run(cmd),
         Command::Demo(args) => demo::run(args),
         Command::Fuse(args) => fuse::run(args),
+        Command::Localize(args) => localize::run(args),
         Command::Export(args) => export::run(args),
         Command::Index(args) => index::run(args),
         Command::Ipc { cmd } => ipc::run(cmd),

@@ -209,7 +209,7 @@ fn check_lens(lens: &Intrinsics) -> Result<(), PhotoError> {
 
 /// Writes 8-bit RGB as a PNG (fast compression: the photos are noisy, and a better ratio
 /// costs more time than it saves disk).
-fn write_png(path: &Path, width: u32, height: u32, rgb: &[u8]) -> Result<(), PhotoError> {
+pub fn write_png(path: &Path, width: u32, height: u32, rgb: &[u8]) -> Result<(), PhotoError> {
     let file = std::fs::File::create(path).map_err(|source| PhotoError::Io {
         path: path.to_owned(),
         source,
