@@ -25,6 +25,8 @@ const FEATURES: usize = 16;
 /// White paper around a marker's black square, in marker cells per side (the quiet zone a
 /// detector needs to find the square's outer edge).
 pub const MARKER_MARGIN_CELLS: f64 = 2.0;
+/// Length of the stretches of a wall segment whose decals are listed together, metres.
+const DECAL_BUCKET_M: f64 = 0.25;
 /// Albedo of a marker's black print and of white paper.
 const MARKER_BLACK: f32 = 0.04;
 const PAPER_WHITE: f32 = 0.92;
@@ -254,7 +256,7 @@ impl BakedTexture {
     }
 
     /// A floor tile: grout joints, each tile's own shade, a few accent tiles, and stains
-    /// (the detail tile at a fifth of its scale, where it is highest) across tiles and grout.
+    /// (soft blots seeded per tile, over the joints into the next tiles).
     #[inline]
     fn floor_tile(&self, s: f64, t: f64, n: f32) -> Rgb {
         let c = self.colour;
@@ -271,12 +273,34 @@ impl BakedTexture {
             let tint = if accent { [0.55, 0.62, 0.75] } else { [1.0; 3] };
             [0, 1, 2].map(|k| c[k] * tint[k] * shade * n)
         };
-        let k = self.texels_per_m * 0.2;
-        let st = bilinear_wrap(&self.detail, s * k + 3.3, t * k + 7.7);
-        let stain = ((st - 1.1) / 0.05).clamp(0.0, 1.0);
+        // A stain: a soft blot on one tile in twenty, reaching over the grout around it.
+        let near = |i: i64, j: i64| {
+            let h = mix64((i as u64) ^ ((j as u64) << 32) ^ self.seed ^ 0x57A1);
+            (unit(h) < 0.05).then(|| {
+                let (cx, cy) = (unit(mix64(h)), unit(mix64(h ^ 1)));
+                (
+                    i as f64 + f64::from(cx),
+                    j as f64 + f64::from(cy),
+                    0.3 + 0.5 * f64::from(unit(h << 24)),
+                )
+            })
+        };
+        // The stain of this tile or of the neighbour whose blot reaches over the joint.
+        let (ni, nj) = (
+            if u < 0.5 { is - 1 } else { is + 1 },
+            if v < 0.5 { it - 1 } else { it + 1 },
+        );
+        let mut stain = 0.0f64;
+        for (i, j) in [(is, it), (ni, it), (is, nj)] {
+            if let Some((cx, cy, r)) = near(i, j) {
+                let d2 = ((fs - cx).powi(2) + (ft - cy).powi(2)) / (r * r);
+                stain = stain.max(1.0 - d2);
+            }
+        }
         if stain > 0.0 {
-            let d = [0.3, 0.36, 0.45].map(|x| 1.0 - x * stain);
-            [0, 1, 2].map(|k| base[k] * d[k])
+            let k = stain.min(0.6) as f32;
+            let d = [0.35, 0.42, 0.5].map(|x| 1.0 - x * k);
+            [0, 1, 2].map(|c| base[c] * d[c])
         } else {
             base
         }
@@ -373,7 +397,7 @@ pub(crate) fn floor_i64(x: f64) -> i64 {
 }
 
 /// Bilinear lookup in a `TILE * TILE` tile at texel coordinates (`x`, `y`), wrapping.
-#[inline]
+#[inline(always)]
 fn bilinear_wrap(tile: &[f32], x: f64, y: f64) -> f32 {
     let (x0, y0) = (floor_i64(x), floor_i64(y));
     let (fx, fy) = ((x - x0 as f64) as f32, (y - y0 as f64) as f32);
@@ -429,6 +453,13 @@ pub struct Appearance {
     decals: Vec<Decal>,
     /// Per segment: the heights its decals span (empty range for none).
     decal_z_range: Vec<[f64; 2]>,
+    /// Per segment: its first bucket and how many it has ([`DECAL_BUCKET_M`] each along it).
+    segment_buckets: Vec<(u32, u32)>,
+    /// `bucket_items[bucket_start[b]..bucket_start[b + 1]]`: the decals (indices into
+    /// `decals`) that reach over bucket b, so a wall pixel looks at one or two decals and not
+    /// at every door and sign of a long wall.
+    bucket_start: Vec<u32>,
+    bucket_items: Vec<u32>,
     artworks: Vec<Artwork>,
     floor_z_m: f64,
 }
@@ -550,6 +581,33 @@ impl Appearance {
             r[0] = r[0].min(d.z_m - d.half_h_m);
             r[1] = r[1].max(d.z_m + d.half_h_m);
         }
+        // The decals over each stretch of DECAL_BUCKET_M along each segment.
+        let mut segment_buckets = Vec::with_capacity(segments.len());
+        let mut lists: Vec<Vec<u32>> = Vec::new();
+        for (seg, s) in segments.iter().enumerate() {
+            let len = s.e[0].hypot(s.e[1]);
+            let n = (len / DECAL_BUCKET_M).ceil().max(1.0) as usize;
+            segment_buckets.push((lists.len() as u32, n as u32));
+            let first = lists.len();
+            lists.resize(first + n, Vec::new());
+            let range = decal_start[seg] as usize..decal_start[seg + 1] as usize;
+            for i in range {
+                let d = &placed[i].1;
+                let lo = ((d.u_m - d.half_w_m) / DECAL_BUCKET_M).floor().max(0.0) as usize;
+                let hi =
+                    (((d.u_m + d.half_w_m) / DECAL_BUCKET_M).floor().max(0.0) as usize).min(n - 1);
+                for b in lo.min(n - 1)..=hi {
+                    lists[first + b].push(i as u32);
+                }
+            }
+        }
+        let mut bucket_start = Vec::with_capacity(lists.len() + 1);
+        let mut bucket_items = Vec::new();
+        for l in &lists {
+            bucket_start.push(bucket_items.len() as u32);
+            bucket_items.extend_from_slice(l);
+        }
+        bucket_start.push(bucket_items.len() as u32);
         Appearance {
             floor: index_of(world.floor_texture),
             ceiling: index_of(world.ceiling_texture),
@@ -560,6 +618,9 @@ impl Appearance {
             decal_start,
             decals: placed.into_iter().map(|(_, d)| d).collect(),
             decal_z_range,
+            segment_buckets,
+            bucket_start,
+            bucket_items,
             artworks,
             floor_z_m: world.floor_z_m,
         }
@@ -639,16 +700,26 @@ impl Appearance {
     /// for channel `ch`.
     #[inline]
     pub fn decal(&self, seg: u32, u_m: f64, z_m: f64, face: [f64; 2], ch: usize) -> Option<f32> {
-        self.decal_rgb(seg, u_m, z_m, face).map(|c| c[ch])
+        self.decal_hit(seg, u_m, z_m, face).map(|h| h.rgb[ch])
     }
 
     /// The decal on segment `seg` at (`u_m`, `z_m`) on the face whose outward normal is
     /// `face`, if any (and not transparent there): its albedo per channel.
     #[inline]
     pub fn decal_rgb(&self, seg: u32, u_m: f64, z_m: f64, face: [f64; 2]) -> Option<Rgb> {
-        let s = seg as usize;
-        let range = self.decal_start[s] as usize..self.decal_start[s + 1] as usize;
-        for d in &self.decals[range] {
+        self.decal_hit(seg, u_m, z_m, face).map(|h| h.rgb)
+    }
+
+    /// The decal on segment `seg` at (`u_m`, `z_m`) on the face whose outward normal is
+    /// `face`, if any (and not transparent there), and whether it is a marker.
+    #[inline]
+    pub fn decal_hit(&self, seg: u32, u_m: f64, z_m: f64, face: [f64; 2]) -> Option<DecalHit> {
+        let (first, n) = *self.segment_buckets.get(seg as usize)?;
+        let b = (first + ((u_m / DECAL_BUCKET_M).max(0.0) as u32).min(n.max(1) - 1)) as usize;
+        let items =
+            &self.bucket_items[self.bucket_start[b] as usize..self.bucket_start[b + 1] as usize];
+        for &i in items {
+            let d = &self.decals[i as usize];
             // Cheapest rejections first: most wall pixels are above or below every decal.
             let y = d.z_m - z_m;
             if y.abs() > d.half_h_m {
@@ -660,19 +731,32 @@ impl Appearance {
             }
             match d.kind {
                 DecalKind::Marker { id, side_m } => {
-                    return Some([marker_albedo(id, side_m, x, y); 3])
+                    return Some(DecalHit {
+                        rgb: [marker_albedo(id, side_m, x, y); 3],
+                        marker: true,
+                    })
                 }
                 DecalKind::Art { art } => {
                     let fx = (x + d.half_w_m) / (2.0 * d.half_w_m);
                     let fy = (y + d.half_h_m) / (2.0 * d.half_h_m);
-                    if let Some(c) = self.artworks[art].at(fx, fy) {
-                        return Some(c);
+                    if let Some(rgb) = self.artworks[art].at(fx, fy) {
+                        return Some(DecalHit { rgb, marker: false });
                     }
                 }
             }
         }
         None
     }
+}
+
+/// What a wall point's decal looks like.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct DecalHit {
+    /// Albedo per channel.
+    pub rgb: Rgb,
+    /// True on a marker (its paper included): edges that are ground truth, which renderers
+    /// supersample; artwork is filtered already (bilinear).
+    pub marker: bool,
 }
 
 /// Albedo of a marker (black square of side `side_m` on white paper) at (`x`, `y`) metres

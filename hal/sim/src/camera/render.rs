@@ -15,7 +15,8 @@
 //! Each mosaic pixel is shaded only in the colour its Bayer filter passes and written into
 //! its plane (`k = 2 * (row % 2) + col % 2`, the cell layout the fusion decoder interleaves),
 //! so there is no separate mosaic or split step. Marker pixels are supersampled (3 x 3) so
-//! that their edges, whose corners are ground truth, are anti-aliased.
+//! that their edges, whose corners are ground truth, are anti-aliased; the other decals'
+//! artwork is filtered when it is baked and looked up (bilinear), at one sample a pixel.
 
 use super::super::raycast::{RayCaster, Segment, Surface};
 use super::super::rng::mix64;
@@ -436,9 +437,14 @@ impl<'a> Pixel<'a> {
         if !app.may_have_decal(c.seg, z) {
             return app.wall(c.seg, u_m, z, ch) * light;
         }
-        let Some(centre_albedo) = app.decal(c.seg, u_m, z, face, ch) else {
+        let Some(hit) = app.decal_hit(c.seg, u_m, z, face) else {
             return app.wall(c.seg, u_m, z, ch) * light;
         };
+        let centre_albedo = hit.rgb[ch];
+        // Artwork is filtered already; only markers' edges (ground truth) need the samples.
+        if !hit.marker {
+            return centre_albedo * light;
+        }
         // A decal: supersample its pixel footprint on the wall, from where the neighbouring
         // pixels' rays cross the same wall (first order in the sub-pixel offset).
         let at = |r: usize, cl: usize| {
