@@ -2,11 +2,12 @@
 
 use config::camera::{BayerOrder, CameraConfig, SensorConfig, SensorId, VideoMode};
 use config::camera_description::CameraDescription;
-use hal::ladybug::{BayerPattern, HeadModel, Lens, Mode, SensorModel, SENSORS};
+use hal::intrinsics::Intrinsics;
+use hal::ladybug::{BayerPattern, HeadModel, Mode, SensorModel, SENSORS};
 
 /// A sensor's calibrated lens (at the image size its intrinsics are for).
-pub fn lens_of(s: &SensorConfig) -> Lens {
-    Lens {
+pub fn intrinsics_of(s: &SensorConfig) -> Intrinsics {
+    Intrinsics {
         width: s.width,
         height: s.height,
         fx: s.fx,
@@ -18,8 +19,8 @@ pub fn lens_of(s: &SensorConfig) -> Lens {
 }
 
 /// A camera description's lens (a camera to localize or simulate: a phone, a GoPro).
-pub fn description_lens(c: &CameraDescription) -> Lens {
-    Lens {
+pub fn description_intrinsics(c: &CameraDescription) -> Intrinsics {
+    Intrinsics {
         width: c.width,
         height: c.height,
         fx: c.fx,
@@ -31,7 +32,7 @@ pub fn description_lens(c: &CameraDescription) -> Lens {
 }
 
 /// A lens as a camera description (to write as a camera file: a simulated camera's).
-pub fn lens_description(lens: &Lens) -> CameraDescription {
+pub fn intrinsics_description(lens: &Intrinsics) -> CameraDescription {
     let [k1, k2, p1, p2, k3] = lens.distortion;
     CameraDescription {
         width: lens.width,
@@ -74,7 +75,7 @@ pub fn head_model(camera: &CameraConfig, width: u32, height: u32) -> HeadModel {
     let sensors: [SensorModel; SENSORS] = SensorId::ALL.map(|id| {
         let s = camera.sensors.get(id);
         SensorModel {
-            lens: lens_of(s).scaled_to(width, height),
+            lens: intrinsics_of(s).scaled_to(width, height),
             r_p_s: s.r_p_s(),
             t_p_s: s.t_p_s(),
         }
@@ -92,7 +93,7 @@ pub fn head_model(camera: &CameraConfig, width: u32, height: u32) -> HeadModel {
 pub fn scale_camera(camera: &mut CameraConfig, width: u32, height: u32) {
     for id in SensorId::ALL {
         let s = camera.sensors.get_mut(id);
-        let lens = lens_of(s).scaled_to(width, height);
+        let lens = intrinsics_of(s).scaled_to(width, height);
         (s.width, s.height, s.fx, s.fy, s.cx, s.cy) =
             (lens.width, lens.height, lens.fx, lens.fy, lens.cx, lens.cy);
     }

@@ -281,7 +281,7 @@ fn simulated_truth(run: &Path) -> anyhow::Result<TruthDir> {
 /// The camera of `sim photos --camera`: the phone preset or a camera description file.
 fn photo_camera(camera: &str) -> anyhow::Result<CameraDescription> {
     if camera == "phone" {
-        return Ok(rig::lens_description(&photos::phone_lens()));
+        return Ok(rig::intrinsics_description(&photos::phone_lens()));
     }
     CameraDescription::load(camera).map_err(|e| anyhow::anyhow!("{e}"))
 }
@@ -298,7 +298,7 @@ fn sim_photos(
     let truth = simulated_truth(run)?;
     let world = World::load(truth.world_toml())?;
     let poses = ::sim::truth::read_camera_poses_tum(poses)?;
-    let lens = rig::description_lens(&camera);
+    let lens = rig::description_intrinsics(&camera);
     let threads = match threads {
         0 => std::thread::available_parallelism().map_or(1, |n| n.get()),
         n => n,

@@ -20,7 +20,7 @@ use std::io::BufWriter;
 use std::path::{Path, PathBuf};
 use std::time::Instant;
 
-use hal::ladybug::Lens;
+use hal::intrinsics::Intrinsics;
 use hal::record::TruthDir;
 
 use super::rng::mix64;
@@ -45,8 +45,8 @@ pub fn photo_file_name(index: usize) -> String {
 /// The phone preset: 1920 x 1080, 65 degrees horizontal field of view (fx = 960 / tan 32.5
 /// deg), a principal point a little off centre as real phones have, and mild pincushion
 /// distortion (k1 = 0.05, k2 = -0.02).
-pub fn phone_lens() -> Lens {
-    Lens {
+pub fn phone_lens() -> Intrinsics {
+    Intrinsics {
         width: 1920,
         height: 1080,
         fx: 1507.0,
@@ -74,7 +74,7 @@ pub enum PhotoError {
     NoPoses,
     /// A lens the renderer cannot image through.
     #[error("camera {width}x{height}: {reason}")]
-    Lens {
+    Intrinsics {
         /// Image width.
         width: u32,
         /// Image height.
@@ -123,7 +123,7 @@ fn photo_seeds(seed: u64, index: usize) -> (u64, u64) {
 /// of photos written after each.
 pub fn render_photos(
     world: &World,
-    lens: &Lens,
+    lens: &Intrinsics,
     poses: &[CameraPose],
     out: &Path,
     seed: u64,
@@ -184,8 +184,8 @@ pub fn query_poses_of_run(
 
 /// Refuses lenses the renderer cannot image through (no pixel, or a distortion that folds the
 /// image over so the centre pixel has no ray).
-fn check_lens(lens: &Lens) -> Result<(), PhotoError> {
-    let bad = |reason: &str| PhotoError::Lens {
+fn check_lens(lens: &Intrinsics) -> Result<(), PhotoError> {
+    let bad = |reason: &str| PhotoError::Intrinsics {
         width: lens.width,
         height: lens.height,
         reason: reason.to_owned(),

@@ -1,11 +1,11 @@
-//! A query camera: a pinhole with OpenCV's plumb-bob distortion ([`hal::ladybug::Lens`], the
+//! A query camera: a pinhole with OpenCV's plumb-bob distortion ([`hal::intrinsics::Intrinsics`], the
 //! one lens model the configuration, the renderer and fusion share) at a full 3D pose in E.
 //!
 //! The photo renderer walks *distorted* pixels, so it needs each pixel's ray: the lens model is
 //! inverted once per camera ([`PixelRays::new`], Newton steps as OpenCV's `undistortPoints`
 //! does) and every photo of that camera only rotates the table into E.
 
-use hal::ladybug::Lens;
+use hal::intrinsics::Intrinsics;
 
 use super::super::truth::CameraPose;
 
@@ -13,7 +13,7 @@ use super::super::truth::CameraPose;
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub struct PhotoCamera {
     /// The lens (image size, intrinsics, distortion).
-    pub lens: Lens,
+    pub lens: Intrinsics,
     /// The camera's pose in E (camera frame x right, y down, z forward).
     pub pose: CameraPose,
 }
@@ -44,7 +44,7 @@ pub struct PixelRays {
 
 impl PixelRays {
     /// Inverts `lens` at every pixel centre.
-    pub fn new(lens: &Lens) -> PixelRays {
+    pub fn new(lens: &Intrinsics) -> PixelRays {
         let (width, height) = (lens.width as usize, lens.height as usize);
         let mut rays = Vec::with_capacity(width * height);
         for v in 0..height {
@@ -99,7 +99,7 @@ mod tests {
                 );
             }
         }
-        let rays = PixelRays::new(&Lens {
+        let rays = PixelRays::new(&Intrinsics {
             width: 64,
             height: 36,
             ..lens.scaled_to(64, 36)

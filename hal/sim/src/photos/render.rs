@@ -11,7 +11,7 @@
 //! Rows are rendered in parallel bands; each row's noise is seeded by the row, so the bytes do
 //! not depend on the number of threads.
 
-use hal::ladybug::Lens;
+use hal::intrinsics::Intrinsics;
 
 use super::super::camera::appearance::Appearance;
 use super::super::camera::Scene;
@@ -70,7 +70,7 @@ impl PhotoLook {
 #[derive(Debug, Clone)]
 pub struct PhotoRenderer {
     scene: Scene,
-    lens: Lens,
+    lens: Intrinsics,
     rays: PixelRays,
     threads: usize,
     normals: NormalTable,
@@ -78,7 +78,7 @@ pub struct PhotoRenderer {
 
 impl PhotoRenderer {
     /// The renderer of `world` (validated) through `lens`; the lens is inverted once here.
-    pub fn new(world: &World, lens: Lens) -> PhotoRenderer {
+    pub fn new(world: &World, lens: Intrinsics) -> PhotoRenderer {
         let caster = RayCaster::new(world);
         let appearance = Appearance::new(world, &caster);
         PhotoRenderer {
@@ -102,7 +102,7 @@ impl PhotoRenderer {
     }
 
     /// The lens photos are rendered through.
-    pub fn lens(&self) -> &Lens {
+    pub fn lens(&self) -> &Intrinsics {
         &self.lens
     }
 
