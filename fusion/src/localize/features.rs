@@ -83,7 +83,7 @@ impl Default for SiftOptions {
         SiftOptions {
             max_features: 2000,
             downscale_from_width: 1280,
-            contrast_threshold: 0.04,
+            contrast_threshold: 0.015,
             root_sift: true,
         }
     }

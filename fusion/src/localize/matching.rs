@@ -57,7 +57,7 @@ impl Default for MatchOptions {
     fn default() -> Self {
         MatchOptions {
             sift: SiftOptions::default(),
-            candidates: 6,
+            candidates: 10,
             ratio: 0.8,
             mutual: true,
             min_matches: 12,
