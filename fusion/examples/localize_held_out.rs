@@ -64,7 +64,8 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
         };
         let (image, cam) = reader.read(&store, &t.frame, l)?;
         let k = cam.camera_matrix;
-        let mut camera = Intrinsics::pinhole(cam.width, cam.height, k[0][0], k[1][1], k[0][2], k[1][2]);
+        let mut camera =
+            Intrinsics::pinhole(cam.width, cam.height, k[0][0], k[1][1], k[0][2], k[1][2]);
         let mut query = image.try_clone()?;
         if upscale {
             let s = 1920.0 / f64::from(cam.width);
@@ -110,9 +111,10 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
         same_place += usize::from(dist < 1.5 && angle < 30.0);
         good_queries += usize::from(within >= 20);
         let tm = m.times;
-        for (acc, v) in times
-            .iter_mut()
-            .zip([tm.features_s, tm.retrieval_s, tm.matching_s, tm.markers_s])
+        for (acc, v) in
+            times
+                .iter_mut()
+                .zip([tm.features_s, tm.retrieval_s, tm.matching_s, tm.markers_s])
         {
             *acc += v;
         }

@@ -27,16 +27,18 @@ use hal::velodyne::Calibration;
 use nalgebra::Isometry3;
 
 use super::features::{cv, FeatureExtractor, Features, SiftOptions};
+use super::images::ImageReader;
 use super::index::{
     self, IndexContents, IndexSettings, IndexedImage, KeypointRecord, Manifest, PoseRecord,
 };
-use super::lidar_map::{run_timeline_offset_ns, LidarMap, MapOptions, MapStats, PlatformTrajectory};
+use super::lidar_map::{
+    run_timeline_offset_ns, LidarMap, MapOptions, MapStats, PlatformTrajectory,
+};
 use super::marker_corners::{marker_corners, MarkerInputs};
 use super::points::{keypoint_points, DepthOptions, ImageGeometry};
 use super::selection::{select_frames, SelectionOptions};
 use super::vocabulary::{Vocabulary, VocabularyOptions};
 use super::LocalizeError;
-use super::images::ImageReader;
 use crate::camera::{DecodeParams, Intrinsics};
 use crate::database::{Database, Source, TaggedFrame};
 
@@ -164,7 +166,11 @@ pub fn build_index(
     let lens_of: HashMap<u8, Intrinsics> = db
         .sensors()?
         .into_iter()
-        .filter_map(|s| intrinsics_rows.get(&s.intrinsics_id).map(|i| (s.sensor, *i)))
+        .filter_map(|s| {
+            intrinsics_rows
+                .get(&s.intrinsics_id)
+                .map(|i| (s.sensor, *i))
+        })
         .collect();
     let height_m = db
         .meta("platform_height_m")?
@@ -192,10 +198,12 @@ pub fn build_index(
 
     // Stage 2: the map on its own thread, the features on the pool.
     let store_dir = run.camera_dir();
-    let store = FrameStore::open(&store_dir).map_err(|e| LocalizeError::Image(format!(
-        "{}: cannot open the frame store: {e}",
-        store_dir.display()
-    )))?;
+    let store = FrameStore::open(&store_dir).map_err(|e| {
+        LocalizeError::Image(format!(
+            "{}: cannot open the frame store: {e}",
+            store_dir.display()
+        ))
+    })?;
     let rows: Vec<_> = frames.iter().map(|t| t.frame).collect();
     let trajectory = PlatformTrajectory::new(
         &db.platform_poses(Source::Final)?,
@@ -262,7 +270,11 @@ pub fn build_index(
                 Err(e) if i == usize::MAX => first_error = Some(e),
                 Err(e) => {
                     let t = selected[i].tagged.frame;
-                    log::warn!("frame {} sensor s{}: {e}; not indexed", t.frame_id, t.sensor);
+                    log::warn!(
+                        "frame {} sensor s{}: {e}; not indexed",
+                        t.frame_id,
+                        t.sensor
+                    );
                 }
             }
             done += 1;
@@ -333,7 +345,12 @@ pub fn build_index(
     // Stage 5: markers.
     let frame_poses: HashMap<(u64, u8), Isometry3<f64>> = frames
         .iter()
-        .map(|t| ((t.frame.frame_id, t.frame.sensor), t.pose.environment_from_sensor))
+        .map(|t| {
+            (
+                (t.frame.frame_id, t.frame.sensor),
+                t.pose.environment_from_sensor,
+            )
+        })
         .collect();
     let landmarks = db.landmarks()?;
     let estimates = db.landmark_estimates(Source::Final)?;

@@ -83,7 +83,7 @@ impl Default for SiftOptions {
         SiftOptions {
             max_features: 2000,
             downscale_from_width: 1280,
-            contrast_threshold: 0.04,
+            contrast_threshold: 0.02,
             root_sift: true,
         }
     }
@@ -116,9 +116,15 @@ impl FeatureExtractor {
     /// A detector with `options`.
     pub fn new(options: SiftOptions) -> Result<FeatureExtractor, LocalizeError> {
         let nfeatures = i32::try_from(options.max_features).unwrap_or(i32::MAX);
-        let sift =
-            SIFT::create_with_descriptor_type(nfeatures, 3, options.contrast_threshold, 10.0, 1.6, CV_32F)
-                .map_err(cv("SIFT::create"))?;
+        let sift = SIFT::create_with_descriptor_type(
+            nfeatures,
+            3,
+            options.contrast_threshold,
+            10.0,
+            1.6,
+            CV_32F,
+        )
+        .map_err(cv("SIFT::create"))?;
         Ok(FeatureExtractor {
             options,
             sift,
@@ -160,7 +166,8 @@ impl FeatureExtractor {
             n => return Err(LocalizeError::Image(format!("the image has {n} channels"))),
         };
         let width = gray.cols().max(0) as u32;
-        let halve = self.options.downscale_from_width > 0 && width >= self.options.downscale_from_width;
+        let halve =
+            self.options.downscale_from_width > 0 && width >= self.options.downscale_from_width;
         let input = if halve {
             let size = Size::new(gray.cols() / 2, gray.rows() / 2);
             imgproc::resize(gray, &mut self.small, size, 0.0, 0.0, imgproc::INTER_AREA)
@@ -227,13 +234,23 @@ impl FeatureExtractor {
 /// square-rooted) or plain SIFT (L2 normalised).
 pub fn quantize(d: &[f32], root_sift: bool, out: &mut Vec<u8>) {
     if root_sift {
-        let l1: f32 = d.iter().map(|v| v.abs()).sum::<f32>().max(f32::MIN_POSITIVE);
-        out.extend(
-            d.iter()
-                .map(|v| ((v.abs() / l1).sqrt() * DESCRIPTOR_SCALE).round().min(255.0) as u8),
-        );
+        let l1: f32 = d
+            .iter()
+            .map(|v| v.abs())
+            .sum::<f32>()
+            .max(f32::MIN_POSITIVE);
+        out.extend(d.iter().map(|v| {
+            ((v.abs() / l1).sqrt() * DESCRIPTOR_SCALE)
+                .round()
+                .min(255.0) as u8
+        }));
     } else {
-        let l2: f32 = d.iter().map(|v| v * v).sum::<f32>().sqrt().max(f32::MIN_POSITIVE);
+        let l2: f32 = d
+            .iter()
+            .map(|v| v * v)
+            .sum::<f32>()
+            .sqrt()
+            .max(f32::MIN_POSITIVE);
         out.extend(
             d.iter()
                 .map(|v| ((v.abs() / l2) * DESCRIPTOR_SCALE).round().min(255.0) as u8),

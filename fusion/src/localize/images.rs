@@ -81,7 +81,12 @@ impl ImageReader {
             height,
         };
         // Without distortion the rectified image is the image: the remap is skipped.
-        let image = if lens.for_mode(meta.mode).distortion.iter().all(|&d| d == 0.0) {
+        let image = if lens
+            .for_mode(meta.mode)
+            .distortion
+            .iter()
+            .all(|&d| d == 0.0)
+        {
             &self.bgr
         } else {
             rectifier

@@ -90,9 +90,7 @@ pub struct KeypointRecord {
 impl KeypointRecord {
     /// The keypoint's 3D point in E, if it has one.
     pub fn point_e(&self) -> Option<[f64; 3]> {
-        self.point[0]
-            .is_finite()
-            .then(|| self.point.map(f64::from))
+        self.point[0].is_finite().then(|| self.point.map(f64::from))
     }
 }
 
@@ -281,12 +279,16 @@ pub fn write(run_dir: &Path, mut contents: IndexContents) -> Result<PathBuf, Loc
     };
     put(KEYPOINTS_FILE, bytemuck::cast_slice(&contents.keypoints))?;
     put(DESCRIPTORS_FILE, &contents.descriptors)?;
-    put(VOCABULARY_FILE, bytemuck::cast_slice(&contents.vocabulary.words))?;
+    put(
+        VOCABULARY_FILE,
+        bytemuck::cast_slice(&contents.vocabulary.words),
+    )?;
     put(VLAD_FILE, bytemuck::cast_slice(&contents.vlad))?;
-    let json = serde_json::to_vec_pretty(&contents.manifest).map_err(|e| LocalizeError::BadIndex {
-        path: partial.join(MANIFEST_FILE),
-        detail: format!("cannot serialise the manifest: {e}"),
-    })?;
+    let json =
+        serde_json::to_vec_pretty(&contents.manifest).map_err(|e| LocalizeError::BadIndex {
+            path: partial.join(MANIFEST_FILE),
+            detail: format!("cannot serialise the manifest: {e}"),
+        })?;
     put(MANIFEST_FILE, &json)?;
     if dir.exists() {
         std::fs::remove_dir_all(&dir).map_err(LocalizeError::io(&dir))?;
@@ -385,7 +387,9 @@ impl LocalizationIndex {
             next += u64::from(im.keypoints);
         }
         if next != n {
-            return Err(bad(format!("the images hold {next} keypoints, the manifest says {n}")));
+            return Err(bad(format!(
+                "the images hold {next} keypoints, the manifest says {n}"
+            )));
         }
         let record = std::mem::size_of::<KeypointRecord>() as u64;
         let keypoints = Mapped::open(&dir.join(KEYPOINTS_FILE), n * record)?;
@@ -399,7 +403,11 @@ impl LocalizationIndex {
         if vocab_bytes.len() as u64 != vlad_len * 4 {
             return Err(LocalizeError::BadIndex {
                 path: vocab_path,
-                detail: format!("{} bytes, the manifest says {}", vocab_bytes.len(), vlad_len * 4),
+                detail: format!(
+                    "{} bytes, the manifest says {}",
+                    vocab_bytes.len(),
+                    vlad_len * 4
+                ),
             });
         }
         let words: Vec<f32> = vocab_bytes

@@ -30,11 +30,11 @@ use hal::velodyne::Calibration;
 use nalgebra::{Point3, Vector3};
 
 use crate::database::{FrameRow, PlatformPoseRow};
-use hal::record::FrameStore;
 use crate::odometry::capture::{decode_capture, CaptureError, MIN_SCAN_POINTS};
 use crate::odometry::points_from_scan;
 use crate::odometry::voxel::{VoxelHashMap, VoxelKey};
 use crate::smoother::se2::Pose2;
+use hal::record::FrameStore;
 
 /// How the map is built.
 #[derive(Debug, Clone, Copy, PartialEq)]
@@ -449,11 +449,8 @@ mod tests {
 
     #[test]
     fn the_trajectory_interpolates_on_se2_inside_its_span_only() {
-        let t = PlatformTrajectory::new(
-            &[row(1.0, 1.0, 0.0, 0.5), row(0.0, 0.0, 0.0, 0.0)],
-            0.9,
-            0,
-        );
+        let t =
+            PlatformTrajectory::new(&[row(1.0, 1.0, 0.0, 0.5), row(0.0, 0.0, 0.0, 0.0)], 0.9, 0);
         let mid = t.at(0.5).expect("inside");
         assert!((mid.theta - 0.25).abs() < 1e-12);
         // SE(2) interpolation follows the arc, not the chord: y > 0 halfway.
@@ -463,7 +460,11 @@ mod tests {
         assert!(t.at(1.1).is_none());
         assert_eq!(t.at(1.0).expect("end").x, 1.0);
         // Moved onto another timeline, the same poses answer at the moved times.
-        let later = PlatformTrajectory::new(&[row(0.0, 0.0, 0.0, 0.0), row(1.0, 1.0, 0.0, 0.5)], 0.9, 2_000_000_000);
+        let later = PlatformTrajectory::new(
+            &[row(0.0, 0.0, 0.0, 0.0), row(1.0, 1.0, 0.0, 0.5)],
+            0.9,
+            2_000_000_000,
+        );
         assert!(later.at(0.5).is_none());
         assert!((later.at(2.5).expect("inside").theta - 0.25).abs() < 1e-12);
     }

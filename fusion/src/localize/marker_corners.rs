@@ -47,27 +47,33 @@ const WALL_HALF_HEIGHT_M: f64 = 0.3;
 const SIDE_TOLERANCE: f64 = 0.2;
 
 /// The corners of every marker with a final estimate, a wall in the map and a known side.
-pub fn marker_corners(
-    inputs: &MarkerInputs<'_>,
-    map: &LidarMap,
-) -> Vec<IndexedMarker> {
-    let estimates: HashMap<u32, [f64; 2]> =
-        inputs.estimates.iter().map(|e| (e.id, e.position)).collect();
+pub fn marker_corners(inputs: &MarkerInputs<'_>, map: &LidarMap) -> Vec<IndexedMarker> {
+    let estimates: HashMap<u32, [f64; 2]> = inputs
+        .estimates
+        .iter()
+        .map(|e| (e.id, e.position))
+        .collect();
     let mut out = Vec::new();
     for l in inputs.landmarks {
         let Some(&[x, y]) = estimates.get(&l.id) else {
             continue;
         };
         let centre = Vector3::new(x, y, l.height_m.unwrap_or(inputs.height_m));
-        let keyframes: Vec<&KeyframeRow> =
-            inputs.keyframes.iter().filter(|k| k.marker_id == l.id).collect();
+        let keyframes: Vec<&KeyframeRow> = inputs
+            .keyframes
+            .iter()
+            .filter(|k| k.marker_id == l.id)
+            .collect();
         let cameras: Vec<Vector3<f64>> = keyframes
             .iter()
             .filter_map(|k| inputs.frame_poses.get(&(k.frame_id, k.sensor)))
             .map(|p| p.translation.vector)
             .collect();
         let Some((normal, offset)) = wall_plane(map, &centre, &cameras) else {
-            log::warn!("marker {}: no wall plane in the LIDAR map at its estimate; not indexed", l.id);
+            log::warn!(
+                "marker {}: no wall plane in the LIDAR map at its estimate; not indexed",
+                l.id
+            );
             continue;
         };
         // The centre on the wall.
@@ -223,7 +229,10 @@ pub(crate) fn undistort(intrinsics: &Intrinsics, pixels: &[[f64; 2]]) -> Vec<Opt
     let lens = lens(intrinsics);
     pixels
         .iter()
-        .map(|p| lens.undistort(p[0], p[1]).map(|(x, y)| Vector3::new(x, y, 1.0)))
+        .map(|p| {
+            lens.undistort(p[0], p[1])
+                .map(|(x, y)| Vector3::new(x, y, 1.0))
+        })
         .collect()
 }
 
@@ -239,7 +248,10 @@ mod tests {
         let mut b = MapBuilder::new(0.02);
         for i in 0..60 {
             for j in 0..60 {
-                b.add(&Point3::new(2.4 + i as f64 * 0.02, 0.2, 0.35 + j as f64 * 0.02), 50.0);
+                b.add(
+                    &Point3::new(2.4 + i as f64 * 0.02, 0.2, 0.35 + j as f64 * 0.02),
+                    50.0,
+                );
             }
         }
         let map = b.finish();
@@ -302,7 +314,10 @@ mod tests {
         assert_eq!(m.observations, 1);
         assert!((Vector3::from(m.normal) - Vector3::y()).norm() < 1e-6);
         for (got, want) in m.corners.iter().zip(&truth) {
-            assert!((Vector3::from(*got) - want).norm() < 1e-6, "{got:?} vs {want}");
+            assert!(
+                (Vector3::from(*got) - want).norm() < 1e-6,
+                "{got:?} vs {want}"
+            );
         }
         // The viewer faces the wall looking North (-y; x is West): the top-left corner is
         // on the West side, at the top.

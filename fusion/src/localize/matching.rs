@@ -18,17 +18,20 @@ use std::time::Instant;
 use faer::linalg::matmul::matmul;
 use faer::{Accum, MatMut, MatRef, Par};
 use nalgebra::Vector3;
-use opencv::core::{Mat, Point2d, Vector};
+use opencv::core::{Mat, Point2d, Point2f, Size, TermCriteria, TermCriteria_Type, Vector};
+use opencv::imgproc;
 use opencv::prelude::*;
 
 use super::absolute_pose::{Correspondence, CorrespondenceOrigin};
-use super::features::{cv, FeatureExtractor, Features, SiftOptions, DESCRIPTOR_LEN, DESCRIPTOR_SCALE};
+use super::features::{
+    cv, FeatureExtractor, Features, SiftOptions, DESCRIPTOR_LEN, DESCRIPTOR_SCALE,
+};
 use super::index::LocalizationIndex;
 use super::marker_corners::undistort;
 use super::retrieval::retrieve;
 use super::LocalizeError;
 use crate::camera::Intrinsics;
-use crate::markers::MarkerDetector;
+use crate::markers::{DetectedMarker, MarkerDetector};
 
 /// The matching stage's settings (the gates that decide what reaches the pose stage).
 #[derive(Debug, Clone, Copy, PartialEq)]
@@ -256,8 +259,10 @@ impl<'a> QueryMatcher<'a> {
                     .extend(db.iter().map(|&b| f32::from(b) / DESCRIPTOR_SCALE));
                 let matches = self.mutual_matches(&query, &query_norm2, n, m);
                 report.matches = matches.len();
-                let matches: Vec<Match> =
-                    matches.into_iter().filter(|m| rays[m.query].is_some()).collect();
+                let matches: Vec<Match> = matches
+                    .into_iter()
+                    .filter(|m| rays[m.query].is_some())
+                    .collect();
                 if matches.len() >= self.options.min_matches.max(5) {
                     let keypoints = self.index.keypoints(image);
                     let verified = self.verify(&matches, &rays, keypoints, &info)?;
@@ -296,7 +301,13 @@ impl<'a> QueryMatcher<'a> {
 
     /// Ratio-test (and mutual) matches between the query (`n` rows of `query`) and the
     /// candidate in `self.candidate` (`m` rows).
-    fn mutual_matches(&mut self, query: &[f32], query_norm2: &[f32], n: usize, m: usize) -> Vec<Match> {
+    fn mutual_matches(
+        &mut self,
+        query: &[f32],
+        query_norm2: &[f32],
+        n: usize,
+        m: usize,
+    ) -> Vec<Match> {
         let cand_norm2 = norms2(&self.candidate);
         self.dots.resize(m * n, 0.0);
         // dots (m x n, column-major: column i holds query i against every candidate row).
@@ -395,15 +406,10 @@ impl<'a> QueryMatcher<'a> {
     }
 
     fn add_markers(&mut self, image: &Mat, out: &mut QueryMatches) -> Result<(), LocalizeError> {
-        let Some(detector) = self.detector.as_mut() else {
-            return Ok(());
-        };
-        if self.index.markers().is_empty() {
+        if self.detector.is_none() || self.index.markers().is_empty() {
             return Ok(());
         }
-        let found = detector
-            .detect(image)
-            .map_err(|e| LocalizeError::Image(format!("marker detection: {e}")))?;
+        let found = self.detect_markers(image)?;
         for d in found {
             let Some(m) = self.index.markers().iter().find(|m| m.id == d.id) else {
                 continue;
@@ -424,8 +430,67 @@ impl<'a> QueryMatcher<'a> {
     }
 }
 
+impl QueryMatcher<'_> {
+    /// The markers in `image`. A large image is searched at half resolution (a quarter of the
+    /// time; a marker big enough to help the pose is big enough there) and the corners are
+    /// refined at full resolution (`cornerSubPix`, the detector's own refinement settings).
+    fn detect_markers(&mut self, image: &Mat) -> Result<Vec<DetectedMarker>, LocalizeError> {
+        let Some(detector) = self.detector.as_mut() else {
+            return Ok(Vec::new());
+        };
+        let err =
+            |e: crate::markers::MarkerError| LocalizeError::Image(format!("marker detection: {e}"));
+        let threshold = self.options.sift.downscale_from_width;
+        if threshold == 0 || (image.cols() as u32) < threshold {
+            return detector.detect(image).map_err(err);
+        }
+        let gray = if image.channels() == 1 {
+            image.try_clone().map_err(cv("Mat::clone"))?
+        } else {
+            let mut g = Mat::default();
+            imgproc::cvt_color(image, &mut g, imgproc::COLOR_BGR2GRAY, 0)
+                .map_err(cv("cvtColor"))?;
+            g
+        };
+        let mut small = Mat::default();
+        let size = Size::new(gray.cols() / 2, gray.rows() / 2);
+        imgproc::resize(&gray, &mut small, size, 0.0, 0.0, imgproc::INTER_AREA)
+            .map_err(cv("resize"))?;
+        let mut found = detector.detect(&small).map_err(err)?;
+        let config = *detector.config();
+        for m in &mut found {
+            let mut corners: Vector<Point2f> = m
+                .corners
+                .iter()
+                .map(|c| Point2f::new((2.0 * c[0] + 0.5) as f32, (2.0 * c[1] + 0.5) as f32))
+                .collect();
+            let w = config.refine_window_px as i32;
+            imgproc::corner_sub_pix(
+                &gray,
+                &mut corners,
+                Size::new(w, w),
+                Size::new(-1, -1),
+                TermCriteria::new(
+                    TermCriteria_Type::COUNT as i32 + TermCriteria_Type::EPS as i32,
+                    config.refine_max_iterations as i32,
+                    config.refine_min_accuracy_px,
+                )
+                .map_err(cv("TermCriteria::new"))?,
+            )
+            .map_err(cv("cornerSubPix"))?;
+            for (c, p) in m.corners.iter_mut().zip(corners.iter()) {
+                *c = [f64::from(p.x), f64::from(p.y)];
+            }
+        }
+        Ok(found)
+    }
+}
+
 fn to_f32(bytes: &[u8]) -> Vec<f32> {
-    bytes.iter().map(|&b| f32::from(b) / DESCRIPTOR_SCALE).collect()
+    bytes
+        .iter()
+        .map(|&b| f32::from(b) / DESCRIPTOR_SCALE)
+        .collect()
 }
 
 fn norms2(rows: &[f32]) -> Vec<f32> {

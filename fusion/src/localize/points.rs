@@ -258,9 +258,9 @@ fn plane_depth(pts: &[Vector3<f64>], ray: &Vector3<f64>, options: &DepthOptions)
         return None;
     }
     let depth = normal.dot(&centroid) / denom;
-    let (lo, hi) = pts
-        .iter()
-        .fold((f64::MAX, f64::MIN), |(lo, hi), p| (lo.min(p.z), hi.max(p.z)));
+    let (lo, hi) = pts.iter().fold((f64::MAX, f64::MIN), |(lo, hi), p| {
+        (lo.min(p.z), hi.max(p.z))
+    });
     let margin = 0.1 * (hi - lo) + 0.02;
     (depth > 0.0 && depth >= lo - margin && depth <= hi + margin).then_some(depth)
 }

@@ -62,7 +62,8 @@ pub fn select_frames(frames: &[TaggedFrame], options: &SelectionOptions) -> Vec<
                 (-1..=1).any(|dz| {
                     sensor_kept.get(&key.offset(dx, dy, dz)).is_some_and(|v| {
                         v.iter().any(|(c, a)| {
-                            (c - centre).norm() < options.min_translation_m && a.dot(&axis) > cos_min
+                            (c - centre).norm() < options.min_translation_m
+                                && a.dot(&axis) > cos_min
                         })
                     })
                 })
@@ -121,6 +122,9 @@ mod tests {
             frame(5, 5, 2.0, 0.0, -1.5), // looking up
             frame(6, 0, 0.05, 0.0, 0.0), // back at the first place: nothing new
         ];
-        assert_eq!(select_frames(&frames, &SelectionOptions::default()), vec![0, 2, 3, 4]);
+        assert_eq!(
+            select_frames(&frames, &SelectionOptions::default()),
+            vec![0, 2, 3, 4]
+        );
     }
 }

@@ -66,7 +66,10 @@ impl Vocabulary {
 
     /// Trains `options.words` words on `descriptors` (bytes, `DESCRIPTOR_LEN` each); the
     /// sample is every n-th descriptor, so that every image contributes.
-    pub fn train(descriptors: &[u8], options: &VocabularyOptions) -> Result<Vocabulary, LocalizeError> {
+    pub fn train(
+        descriptors: &[u8],
+        options: &VocabularyOptions,
+    ) -> Result<Vocabulary, LocalizeError> {
         let n = descriptors.len() / DESCRIPTOR_LEN;
         if n < options.words.max(1) {
             return Err(LocalizeError::Image(format!(
@@ -84,7 +87,9 @@ impl Vocabulary {
         )
         .map_err(cv("Mat::new"))?;
         {
-            let out = data.data_typed_mut::<f32>().map_err(cv("Mat::data_typed_mut"))?;
+            let out = data
+                .data_typed_mut::<f32>()
+                .map_err(cv("Mat::data_typed_mut"))?;
             for (row, &i) in sample.iter().enumerate() {
                 let d = &descriptors[i * DESCRIPTOR_LEN..(i + 1) * DESCRIPTOR_LEN];
                 for (o, &b) in out[row * DESCRIPTOR_LEN..(row + 1) * DESCRIPTOR_LEN]
@@ -218,7 +223,12 @@ mod tests {
         let b = vocab.vlad(&scene(20..40, 2));
         let dot = |x: &[f32], y: &[f32]| x.iter().zip(y).map(|(p, q)| p * q).sum::<f32>();
         assert!((dot(&a, &a) - 1.0).abs() < 1e-4);
-        assert!(dot(&a, &a2) > dot(&a, &b) + 0.3, "{} vs {}", dot(&a, &a2), dot(&a, &b));
+        assert!(
+            dot(&a, &a2) > dot(&a, &b) + 0.3,
+            "{} vs {}",
+            dot(&a, &a2),
+            dot(&a, &b)
+        );
     }
 
     #[test]
