@@ -207,7 +207,7 @@ fn a_fused_run_is_indexed_with_metric_points_retrieval_and_exports() {
     let mut tracks = Vec::new();
     for line in points3d.lines().filter(|l| !l.starts_with('#')) {
         let f: Vec<&str> = line.split_whitespace().collect();
-        assert!(f.len() >= 8 && (f.len() - 8) % 2 == 0, "{line}");
+        assert!(f.len() >= 8 && (f.len() - 8).is_multiple_of(2), "{line}");
         let id: u64 = f[0].parse().expect("POINT3D_ID");
         for v in &f[1..4] {
             assert!(v.parse::<f64>().expect("XYZ").is_finite(), "{line}");
@@ -233,7 +233,7 @@ fn a_fused_run_is_indexed_with_metric_points_retrieval_and_exports() {
         let f: Vec<&str> = pair
             .get(1)
             .map_or(vec![], |l| l.split_whitespace().collect());
-        assert_eq!(f.len() % 3, 0, "POINTS2D of image {id}");
+        assert!(f.len().is_multiple_of(3), "POINTS2D of image {id}");
         let ids = f
             .chunks(3)
             .map(|o| o[2].parse::<u64>().expect("POINT3D_ID"))

@@ -28,7 +28,7 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
     opencv::core::set_num_threads(1)?;
     let run = RunDir::new(&run_dir);
     let db = Database::open(&run.database())?;
-    let cfg = config::Config::load(&run.run_toml())?;
+    let cfg = config::Config::load(run.run_toml())?;
     let index = LocalizationIndex::open(&run_dir)?;
     let indexed: HashSet<(u64, u8)> = index
         .images()

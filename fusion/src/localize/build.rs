@@ -262,9 +262,8 @@ pub fn build_index(
         }
         drop(res_tx);
         let mut extracted: Vec<Option<Extracted>> = (0..selected.len()).map(|_| None).collect();
-        let mut done = 0u64;
         let mut first_error = None;
-        for (i, r) in res_rx {
+        for (done, (i, r)) in (1u64..).zip(res_rx) {
             match r {
                 Ok(e) => extracted[i] = Some(e),
                 Err(e) if i == usize::MAX => first_error = Some(e),
@@ -277,7 +276,6 @@ pub fn build_index(
                     );
                 }
             }
-            done += 1;
             progress(IndexProgress {
                 stage: "features",
                 done,
@@ -498,10 +496,8 @@ fn parallel_map<T: Sync, R: Send>(
         }
         drop(tx);
         let mut out: Vec<Option<R>> = (0..items.len()).map(|_| None).collect();
-        let mut done = 0u64;
-        for (i, r) in rx {
+        for (done, (i, r)) in (1u64..).zip(rx) {
             out[i] = Some(r);
-            done += 1;
             progress(IndexProgress { stage, done, total });
         }
         // Every index was sent exactly once by the stride above.

@@ -8,7 +8,7 @@
 //! component is at most 1, and in practice below 0.5).
 //!
 //! OpenCV's SIFT always doubles the image before building the pyramid (first octave -1), so
-//! an image costs four times its pixel count. [`SiftOptions::downscale`] halves a large image
+//! an image costs four times its pixel count. [`SiftOptions::downscale_from_width`] halves a large image
 //! first (INTER_AREA): the pyramid then starts at the image's own resolution, for a quarter
 //! of the time, and the keypoints are scaled back to the full image's pixels.
 

@@ -242,7 +242,7 @@ pub struct Manifest {
 /// Everything an index holds, in memory (what the builder writes).
 #[derive(Debug, Clone, PartialEq)]
 pub struct IndexContents {
-    /// The manifest (its totals are set by [`write`]).
+    /// The manifest (its totals are set by [`write()`]).
     pub manifest: Manifest,
     /// Every keypoint, image after image.
     pub keypoints: Vec<KeypointRecord>,

@@ -319,11 +319,11 @@ impl<'a> QueryMatcher<'a> {
         // Best query per candidate row, for the mutual check.
         let mut col_best = vec![(f32::MAX, usize::MAX); m];
         let mut row_best = Vec::with_capacity(n);
-        for i in 0..n {
+        for (i, &qn) in query_norm2.iter().enumerate().take(n) {
             let column = &self.dots[i * m..(i + 1) * m];
             let (mut d1, mut d2, mut j1) = (f32::MAX, f32::MAX, usize::MAX);
             for (j, &dot) in column.iter().enumerate() {
-                let d = query_norm2[i] + cand_norm2[j] - 2.0 * dot;
+                let d = qn + cand_norm2[j] - 2.0 * dot;
                 if d < d1 {
                     d2 = d1;
                     d1 = d;

@@ -37,6 +37,9 @@ impl Default for SelectionOptions {
     }
 }
 
+/// Indexed frames of one sensor, (optical centre, optical axis) in E, bucketed by position.
+type Kept = VoxelHashMap<Vec<(Vector3<f64>, Vector3<f64>)>>;
+
 /// The indices into `frames` of the frames to index, in their order (`frames` in time order).
 pub fn select_frames(frames: &[TaggedFrame], options: &SelectionOptions) -> Vec<usize> {
     let cell = options.min_translation_m.max(1e-3);
@@ -44,7 +47,7 @@ pub fn select_frames(frames: &[TaggedFrame], options: &SelectionOptions) -> Vec<
     let cos_min = options.min_rotation_deg.to_radians().cos();
     let max_sin_elevation = options.max_axis_elevation_deg.to_radians().sin();
     // Per sensor: indexed frames (centre, optical axis) bucketed by position.
-    let mut kept: [VoxelHashMap<Vec<(Vector3<f64>, Vector3<f64>)>>; 8] = Default::default();
+    let mut kept: [Kept; 8] = Default::default();
     let mut out = Vec::new();
     for (i, t) in frames.iter().enumerate() {
         let pose = &t.pose.environment_from_sensor;
