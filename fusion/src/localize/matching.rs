@@ -18,7 +18,8 @@ use std::time::Instant;
 use faer::linalg::matmul::matmul;
 use faer::{Accum, MatMut, MatRef, Par};
 use nalgebra::Vector3;
-use opencv::core::{Mat, Point2d, Vector};
+use opencv::core::{Mat, Point2d, Point2f, Size, TermCriteria, TermCriteria_Type, Vector};
+use opencv::imgproc;
 use opencv::prelude::*;
 
 use super::absolute_pose::{Correspondence, CorrespondenceOrigin};
@@ -30,7 +31,7 @@ use super::marker_corners::undistort;
 use super::retrieval::retrieve;
 use super::LocalizeError;
 use crate::camera::Intrinsics;
-use crate::markers::MarkerDetector;
+use crate::markers::{DetectedMarker, MarkerDetector};
 
 /// The matching stage's settings (the gates that decide what reaches the pose stage).
 #[derive(Debug, Clone, Copy, PartialEq)]
@@ -323,11 +324,11 @@ impl<'a> QueryMatcher<'a> {
         // Best query per candidate row, for the mutual check.
         let mut col_best = vec![(f32::MAX, usize::MAX); m];
         let mut row_best = Vec::with_capacity(n);
-        for i in 0..n {
+        for (i, &qn) in query_norm2.iter().enumerate().take(n) {
             let column = &self.dots[i * m..(i + 1) * m];
             let (mut d1, mut d2, mut j1) = (f32::MAX, f32::MAX, usize::MAX);
             for (j, &dot) in column.iter().enumerate() {
-                let d = query_norm2[i] + cand_norm2[j] - 2.0 * dot;
+                let d = qn + cand_norm2[j] - 2.0 * dot;
                 if d < d1 {
                     d2 = d1;
                     d1 = d;
@@ -410,15 +411,10 @@ impl<'a> QueryMatcher<'a> {
     }
 
     fn add_markers(&mut self, image: &Mat, out: &mut QueryMatches) -> Result<(), LocalizeError> {
-        let Some(detector) = self.detector.as_mut() else {
-            return Ok(());
-        };
-        if self.index.markers().is_empty() {
+        if self.detector.is_none() || self.index.markers().is_empty() {
             return Ok(());
         }
-        let found = detector
-            .detect(image)
-            .map_err(|e| LocalizeError::Image(format!("marker detection: {e}")))?;
+        let found = self.detect_markers(image)?;
         for d in found {
             let Some(m) = self.index.markers().iter().find(|m| m.id == d.id) else {
                 continue;
@@ -436,6 +432,62 @@ impl<'a> QueryMatcher<'a> {
             }
         }
         Ok(())
+    }
+}
+
+impl QueryMatcher<'_> {
+    /// The markers in `image`. A large image is searched at half resolution (a quarter of the
+    /// time; a marker big enough to help the pose is big enough there) and the corners are
+    /// refined at full resolution (`cornerSubPix`, the detector's own refinement settings).
+    fn detect_markers(&mut self, image: &Mat) -> Result<Vec<DetectedMarker>, LocalizeError> {
+        let Some(detector) = self.detector.as_mut() else {
+            return Ok(Vec::new());
+        };
+        let err =
+            |e: crate::markers::MarkerError| LocalizeError::Image(format!("marker detection: {e}"));
+        let threshold = self.options.sift.downscale_from_width;
+        if threshold == 0 || (image.cols() as u32) < threshold {
+            return detector.detect(image).map_err(err);
+        }
+        let gray = if image.channels() == 1 {
+            image.try_clone().map_err(cv("Mat::clone"))?
+        } else {
+            let mut g = Mat::default();
+            imgproc::cvt_color(image, &mut g, imgproc::COLOR_BGR2GRAY, 0)
+                .map_err(cv("cvtColor"))?;
+            g
+        };
+        let mut small = Mat::default();
+        let size = Size::new(gray.cols() / 2, gray.rows() / 2);
+        imgproc::resize(&gray, &mut small, size, 0.0, 0.0, imgproc::INTER_AREA)
+            .map_err(cv("resize"))?;
+        let mut found = detector.detect(&small).map_err(err)?;
+        let config = *detector.config();
+        for m in &mut found {
+            let mut corners: Vector<Point2f> = m
+                .corners
+                .iter()
+                .map(|c| Point2f::new((2.0 * c[0] + 0.5) as f32, (2.0 * c[1] + 0.5) as f32))
+                .collect();
+            let w = config.refine_window_px as i32;
+            imgproc::corner_sub_pix(
+                &gray,
+                &mut corners,
+                Size::new(w, w),
+                Size::new(-1, -1),
+                TermCriteria::new(
+                    TermCriteria_Type::COUNT as i32 + TermCriteria_Type::EPS as i32,
+                    config.refine_max_iterations as i32,
+                    config.refine_min_accuracy_px,
+                )
+                .map_err(cv("TermCriteria::new"))?,
+            )
+            .map_err(cv("cornerSubPix"))?;
+            for (c, p) in m.corners.iter_mut().zip(corners.iter()) {
+                *c = [f64::from(p.x), f64::from(p.y)];
+            }
+        }
+        Ok(found)
     }
 }
 
