@@ -82,7 +82,7 @@ fn phone_photos_are_localized_against_a_short_run_and_bad_input_is_refused() {
         .arg(&photos),
     );
     std::fs::copy(photos.join("camera.toml"), &camera).expect("copy the camera file");
-    let no_index = run(&mut truthcart(&["localize", r])
+    let no_index = run(truthcart(&["localize", r])
         .arg(photos.join("0000.png"))
         .arg("--camera")
         .arg(&camera));
@@ -188,7 +188,7 @@ fn phone_photos_are_localized_against_a_short_run_and_bad_input_is_refused() {
         );
     }
     // Nothing readable at all: a non-zero exit.
-    let nothing = run(&mut truthcart(&["localize", r])
+    let nothing = run(truthcart(&["localize", r])
         .arg(&corrupt)
         .arg("--camera")
         .arg(&camera));
@@ -203,7 +203,7 @@ fn phone_photos_are_localized_against_a_short_run_and_bad_input_is_refused() {
         .map(|l| format!("{l}\n"))
         .collect();
     std::fs::write(&broken, without_fx).expect("write");
-    let refused = run(&mut truthcart(&["localize", r])
+    let refused = run(truthcart(&["localize", r])
         .arg(photos.join("0000.png"))
         .arg("--camera")
         .arg(&broken));

@@ -121,7 +121,7 @@ fn query_photos_show_the_building_where_the_truth_says() {
 
     // The camera file describes the phone, and loads like any camera description.
     let camera = CameraDescription::load(photos.join("camera.toml")).expect("camera.toml");
-    assert_eq!(camera, rig::lens_description(&phone_lens()));
+    assert_eq!(camera, rig::intrinsics_description(&phone_lens()));
     assert!((camera.horizontal_fov_deg() - 65.0).abs() < 0.5);
 
     // One 8-bit RGB PNG per pose, of the camera's size.

@@ -47,8 +47,9 @@ pub enum Verdict {
     NotLocalized(String),
     /// Localized.
     Localized {
-        /// The camera's pose in E with its covariance and inliers.
-        pose: AbsolutePose,
+        /// The camera's pose in E with its covariance and inliers (boxed: a 6x6 covariance
+        /// is large beside a reason string).
+        pose: Box<AbsolutePose>,
         /// The database frames `(frame_id, sensor)` whose features are among the inliers.
         frames: Vec<(u64, u8)>,
     },
@@ -137,7 +138,10 @@ fn judge(
                 .collect();
             frames.sort_unstable();
             frames.dedup();
-            Verdict::Localized { pose, frames }
+            Verdict::Localized {
+                pose: Box::new(pose),
+                frames,
+            }
         }
     }
 }
