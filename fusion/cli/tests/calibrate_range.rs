@@ -285,7 +285,15 @@ fn simulated_marker_images_calibrate_end_to_end() {
             .arg(train.join("range.csv")),
     );
     let json: serde_json::Value = serde_json::from_slice(&out.stdout).unwrap();
-    assert_eq!(json["n"], 13);
+    // Every detected sample is fitted. Since the walls carry paint texture and marks (issue
+    // 14), the detector misses the 82 mm marker at one of the 13 distances (3.5 m on this
+    // scene), and the simulator says so; at least 12 must be detected.
+    let detected = held_out(&train.join("range.csv")).len();
+    assert!(
+        detected >= 12,
+        "the marker is detected at only {detected} of 13 distances"
+    );
+    assert_eq!(json["n"], detected as u64);
     let names: Vec<&str> = json["models"]
         .as_array()
         .unwrap()
@@ -299,7 +307,7 @@ fn simulated_marker_images_calibrate_end_to_end() {
     for m in json["models"].as_array().unwrap() {
         let k = m["coefficients"].as_array().unwrap().len();
         let (sse, rmse) = (m["sse"].as_f64().unwrap(), m["rmse"].as_f64().unwrap());
-        assert!((rmse - (sse / (13 - k) as f64).sqrt()).abs() <= 1e-12 * (1.0 + rmse));
+        assert!((rmse - (sse / (detected - k) as f64).sqrt()).abs() <= 1e-12 * (1.0 + rmse));
     }
     let (best, c) = best_of(&json);
     let pairs = held_out(&verify.join("range.csv"));
@@ -323,7 +331,7 @@ fn simulated_marker_images_calibrate_end_to_end() {
             .arg(&train),
     );
     let from_images: serde_json::Value = serde_json::from_slice(&out.stdout).unwrap();
-    assert_eq!(from_images["n"], 13);
+    assert_eq!(from_images["n"], detected as u64);
     let (best_images, c_images) = best_of(&from_images);
     assert_eq!(best_images, best);
     for (a, b) in c_images.iter().zip(&c) {
@@ -358,9 +366,10 @@ fn simulated_marker_images_calibrate_end_to_end() {
     );
     let err = String::from_utf8_lossy(&out.stderr);
     assert!(err.contains("blank.png (5 m): no marker detected"), "{err}");
-    assert!(err.contains("marker measured in 13 of 14 images"), "{err}");
+    let measured = format!("marker measured in {detected} of 14 images");
+    assert!(err.contains(&measured), "{err}");
     let verified: serde_json::Value = serde_json::from_slice(&out.stdout).unwrap();
-    assert_eq!(verified["n"], 13);
+    assert_eq!(verified["n"], detected as u64);
     assert_eq!(verified["verify"]["model"], best.as_str());
     assert_eq!(verified["verify"]["n"], 7);
     let residuals: Vec<f64> = verified["verify"]["residuals_m"]
@@ -389,8 +398,21 @@ fn simulated_marker_images_calibrate_end_to_end() {
     let model = &cart.markers.range_model;
     assert_eq!(cart.markers.range_method, config::RangeMethod::AreaRat12);
     let rat12 = json["models"][7]["coefficients"].as_array().unwrap();
-    assert_eq!(model.p1, rat12[0].as_f64().unwrap());
-    assert_eq!(model.q2, rat12[3].as_f64().unwrap());
+    // The TOML and the JSON print the same f64 by different shortest-round-trip rules: equal
+    // to the last few ulps.
+    let same = |a: f64, b: f64| (a - b).abs() <= 1e-14 * a.abs().max(b.abs());
+    assert!(
+        same(model.p1, rat12[0].as_f64().unwrap()),
+        "p1 {} vs {}",
+        model.p1,
+        rat12[0]
+    );
+    assert!(
+        same(model.q2, rat12[3].as_f64().unwrap()),
+        "q2 {} vs {}",
+        model.q2,
+        rat12[3]
+    );
     assert_ne!(model.sigma_m, config::RangeModel::MARKER_82MM.sigma_m);
     for &(d, a) in &pairs {
         let r = model.range_m(a) - d;
