@@ -11,13 +11,19 @@ use truthcart_tests::repo_root;
 /// Folders that are built or installed, not written by the project.
 const SKIPPED_DIRS: &[&str] = &["target", ".git", ".venv", "corpus", "artifacts", "coverage"];
 
+/// The team's folder beside the checkout (spelled here without its `../` so that this file
+/// does not match its own search).
+const TEAM_FOLDER: &str = "shared";
+
 /// Paths into the team's folder beside the checkout.
-const OUTSIDE: &[&str] = &[
-    "../shared",
-    "shared/data/",
-    "shared/DESIGN",
-    "shared/VELODYNE",
-];
+fn outside() -> [String; 4] {
+    [
+        format!("../{TEAM_FOLDER}"),
+        format!("{TEAM_FOLDER}/data/"),
+        format!("{TEAM_FOLDER}/DESIGN"),
+        format!("{TEAM_FOLDER}/VELODYNE"),
+    ]
+}
 
 fn is_checked(path: &Path) -> bool {
     let in_scripts = path.components().any(|c| c.as_os_str() == "scripts");
@@ -61,14 +67,14 @@ fn no_file_of_the_project_names_a_path_outside_the_checkout() {
         files.len(),
         root.display()
     );
-    let this_file = root.join("tests/checkout.rs");
+    let outside = outside();
     let mut hits = Vec::new();
-    for file in files.iter().filter(|f| **f != this_file) {
+    for file in &files {
         let Ok(text) = fs::read_to_string(file) else {
             continue;
         };
         for (n, line) in text.lines().enumerate() {
-            if OUTSIDE.iter().any(|p| line.contains(p)) {
+            if outside.iter().any(|p| line.contains(p.as_str())) {
                 hits.push(format!("{}:{}: {}", file.display(), n + 1, line.trim()));
             }
         }

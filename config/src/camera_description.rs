@@ -295,15 +295,6 @@ impl CameraDescription {
         )
     }
 
-    /// The camera matrix K, row-major: `[[fx, 0, cx], [0, fy, cy], [0, 0, 1]]`.
-    pub fn camera_matrix(&self) -> [[f64; 3]; 3] {
-        [
-            [self.fx, 0.0, self.cx],
-            [0.0, self.fy, self.cy],
-            [0.0, 0.0, 1.0],
-        ]
-    }
-
     /// Distortion coefficients in OpenCV order `[k1, k2, p1, p2, k3]`.
     pub fn distortion(&self) -> [f64; 5] {
         [self.k1, self.k2, self.p1, self.p2, self.k3]
