@@ -139,10 +139,11 @@ fn phone_photos_are_localized_against_a_short_run_and_bad_input_is_refused() {
     }
     eprintln!("{localized} of {QUERIES} localized, {within} within (10 cm, 1 deg)");
     // The target is >= 90 % within (10 cm, 1 deg) on the benchmark; this short run
-    // (20 s, 808x616 database images) localizes 3 of 8 today, all within the bound. The test
-    // guards the whole chain and the rule that matters most: no confident wrong pose.
+    // (20 s, 808x616 database images) localizes 5 of 8 today, all within the bound (3 of 8
+    // before query-time triangulation). The test guards the whole chain and the rule that
+    // matters most: no confident wrong pose.
     assert!(
-        within >= 2,
+        within >= 4,
         "only {within} of {QUERIES} queries within (10 cm, 1 deg)"
     );
     assert_eq!(

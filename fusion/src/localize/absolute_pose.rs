@@ -27,7 +27,7 @@
 //! a marker whose corners disagree with the features' consensus is an outlier like a bad
 //! match (a moved or misidentified marker must not pull the pose).
 
-use nalgebra::{Isometry3, Matrix2, Matrix6, Translation3, UnitQuaternion, Vector3};
+use nalgebra::{Isometry3, Matrix2, Matrix6, Translation3, UnitQuaternion, Vector3, Vector6};
 use opencv::calib3d::{self, LocalOptimMethod, SamplingMethod, ScoreMethod, UsacParams};
 use opencv::core::{Mat, Point2d, Point3d, Vector};
 use opencv::prelude::*;
@@ -54,6 +54,10 @@ const REFINE_ROUNDS: usize = 4;
 /// the way to the threshold start losing weight, well beyond the pixel noise of a good match.
 const HUBER_FRACTION_OF_THRESHOLD: f64 = 1.0 / 3.0;
 
+/// Fewest leave-one-group-out poses the jackknife covariance is formed from: with two, the
+/// spread is one difference.
+const JACKKNIFE_MIN_GROUPS: usize = 3;
+
 /// One 2D-3D correspondence: a query pixel and the point in the building it shows.
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub struct Correspondence {
@@ -72,6 +76,12 @@ pub enum CorrespondenceOrigin {
     /// A local feature matched to a keypoint of a database image (its index in the index).
     Feature {
         /// The database image the matched keypoint belongs to.
+        image: u32,
+    },
+    /// A local feature matched in several database images that have no LIDAR point for it,
+    /// its point triangulated from their rays ([`super::triangulation`]).
+    Triangulated {
+        /// The database image of its closest descriptor match.
         image: u32,
     },
     /// A corner of an ArUco marker whose corners' positions in E the index estimated.
@@ -259,6 +269,9 @@ struct Problem {
     /// Undistorted pixels through the same focal lengths (the minimal solver's input).
     undistorted: Vec<[f64; 2]>,
     points: Vec<[f64; 3]>,
+    /// The source each correspondence shares its errors with: its database image (a
+    /// feature's or a triangulated point's), or its marker.
+    groups: Vec<u64>,
 }
 
 impl Problem {
@@ -270,6 +283,7 @@ impl Problem {
             pixels: Vec::with_capacity(correspondences.len()),
             undistorted: Vec::with_capacity(correspondences.len()),
             points: Vec::with_capacity(correspondences.len()),
+            groups: Vec::with_capacity(correspondences.len()),
         };
         for (i, c) in correspondences.iter().enumerate() {
             let finite = c.pixel.iter().chain(&c.point_e).all(|v| v.is_finite());
@@ -285,6 +299,11 @@ impl Problem {
                 .undistorted
                 .push([lens.fx * x + lens.cx, lens.fy * y + lens.cy]);
             problem.points.push(c.point_e);
+            problem.groups.push(match c.origin {
+                CorrespondenceOrigin::Feature { image }
+                | CorrespondenceOrigin::Triangulated { image } => u64::from(image),
+                CorrespondenceOrigin::MarkerCorner { marker, .. } => (1 << 32) | u64::from(marker),
+            });
         }
         problem
     }
@@ -399,13 +418,17 @@ pub fn estimate_absolute_pose(
         max_rotation_deg: options.max_sigma_rotation_deg,
         inliers: inliers.len(),
     };
-    let Some(covariance) = refined
+    let Some(analytic) = refined
         .information
         .try_inverse()
         .map(|inverse| inverse * refined.residual_variance)
         .filter(|c| c.iter().all(|v| v.is_finite()))
     else {
         return Err(uncertain(f64::INFINITY, f64::INFINITY));
+    };
+    let covariance = match group_jackknife(&problem, &refined.e_from_camera, &inliers, threshold) {
+        Some(spread) => scaled_to_spread(&analytic, &spread),
+        None => analytic,
     };
     let sigma_position_m = worst_axis_sigma(&covariance, 0);
     let sigma_rotation_deg = worst_axis_sigma(&covariance, 3).to_degrees();
@@ -465,6 +488,83 @@ fn check_inputs(camera: &Intrinsics, options: &PoseOptions) -> Result<(), PoseRe
         )));
     }
     Ok(())
+}
+
+/// The covariance of the pose by the delete-a-group jackknife over the inliers' sources: the
+/// pose refined with each database image's (or marker's) correspondences left out in turn,
+/// `(G - 1) / G * sum (d_g - mean)(d_g - mean)^T` over the G poses' differences `d_g`
+/// (centre, and rotation vector of `R_g R^T`) from the full one.
+///
+/// Why: the a posteriori covariance treats every correspondence's error as independent, but
+/// the points of one database image share its geo-tag's error and the LIDAR map's local bias
+/// there, so thirty inliers from two images carry far less than thirty independent
+/// measurements. Measured on 40 phone queries of a 30 s run before this: the position error
+/// was a median 2.1 and at most 7.6 times the reported 1-sigma. `None` with fewer than
+/// [`JACKKNIFE_MIN_GROUPS`] leave-outs (too few to show a spread).
+fn group_jackknife(
+    problem: &Problem,
+    pose: &Isometry3<f64>,
+    inliers: &[usize],
+    threshold_px: f64,
+) -> Option<Matrix6<f64>> {
+    let mut groups: Vec<u64> = inliers.iter().map(|&i| problem.groups[i]).collect();
+    groups.sort_unstable();
+    groups.dedup();
+    if groups.len() < JACKKNIFE_MIN_GROUPS {
+        return None;
+    }
+    let huber_px = threshold_px * HUBER_FRACTION_OF_THRESHOLD;
+    let rotation = pose.rotation.to_rotation_matrix();
+    let mut deltas = Vec::with_capacity(groups.len());
+    for g in &groups {
+        let rest: Vec<usize> = inliers
+            .iter()
+            .copied()
+            .filter(|&i| problem.groups[i] != *g)
+            .collect();
+        // A group without which the rest holds no pose (fewer than four points) gives no
+        // leave-out; the others still show the spread.
+        let Some(r) = refine::refine(
+            &problem.lens,
+            pose,
+            &problem.pixels,
+            &problem.points,
+            &rest,
+            huber_px,
+        ) else {
+            continue;
+        };
+        let dc = r.e_from_camera.translation.vector - pose.translation.vector;
+        let dr = (r.e_from_camera.rotation.to_rotation_matrix() * rotation.inverse()).scaled_axis();
+        deltas.push(Vector6::new(dc.x, dc.y, dc.z, dr.x, dr.y, dr.z));
+    }
+    if deltas.len() < JACKKNIFE_MIN_GROUPS {
+        return None;
+    }
+    let g = deltas.len() as f64;
+    let mean = deltas.iter().sum::<Vector6<f64>>() / g;
+    let spread = deltas
+        .iter()
+        .map(|d| (d - mean) * (d - mean).transpose())
+        .sum::<Matrix6<f64>>()
+        * ((g - 1.0) / g);
+    spread.iter().all(|v| v.is_finite()).then_some(spread)
+}
+
+/// `analytic` scaled up (never down) until neither its worst position axis nor its worst
+/// rotation axis is below the jackknife's `spread`: the analytic covariance keeps its shape,
+/// which the few leave-outs estimate poorly, and takes the scale the correlated errors show.
+fn scaled_to_spread(analytic: &Matrix6<f64>, spread: &Matrix6<f64>) -> Matrix6<f64> {
+    let ratio = |offset: usize| {
+        let a = worst_axis_sigma(analytic, offset);
+        let s = worst_axis_sigma(spread, offset);
+        if a > 0.0 {
+            (s / a).powi(2)
+        } else {
+            1.0
+        }
+    };
+    analytic * ratio(0).max(ratio(3)).max(1.0)
 }
 
 /// Square root of the largest eigenvalue of the 3x3 block of `covariance` at `offset`.
@@ -793,6 +893,72 @@ mod tests {
         let dc = estimate.translation.vector - truth.translation.vector;
         let dr = (estimate.rotation * truth.rotation.inverse()).scaled_axis();
         Vector6::new(dc.x, dc.y, dc.z, dr.x, dr.y, dr.z)
+    }
+
+    /// Five database images' worth of correspondences, each image's points moved by one
+    /// common offset (its geo-tag's error, 5 mm per axis): errors the a posteriori covariance
+    /// takes as independent and the group jackknife sees.
+    #[test]
+    fn errors_shared_within_a_database_image_widen_the_covariance_to_the_true_error() {
+        let camera = phone();
+        let options = PoseOptions::default();
+        let mut rng = Rng::new(19);
+        let (mut honest, mut honest_one_group, mut unsure, trials) = (0, 0, 0, 40);
+        for trial in 0..trials {
+            let truth = random_pose(&mut rng);
+            let mut grouped = Vec::new();
+            for image in 0..5u32 {
+                let offset = Vector3::new(rng.normal(), rng.normal(), rng.normal()) * 0.005;
+                for mut c in inliers(&mut rng, &camera, &truth, 40, 0.5) {
+                    c.point_e = (Vector3::from(c.point_e) + offset).into();
+                    c.origin = CorrespondenceOrigin::Feature { image };
+                    grouped.push(c);
+                }
+            }
+            let one_group: Vec<Correspondence> = grouped
+                .iter()
+                .map(|c| Correspondence {
+                    origin: CorrespondenceOrigin::Feature { image: 0 },
+                    ..*c
+                })
+                .collect();
+            let (jk, analytic) = match (
+                estimate_absolute_pose(&camera, &grouped, &options),
+                estimate_absolute_pose(&camera, &one_group, &options),
+            ) {
+                (Ok(jk), Ok(analytic)) => (jk, analytic),
+                // Saying it is unsure is honest too; not often, though (below).
+                (Err(PoseRejection::Uncertain { .. }), Ok(_)) => {
+                    unsure += 1;
+                    continue;
+                }
+                (a, b) => panic!("trial {trial}: {:?} / {:?}", a.err(), b.err()),
+            };
+            assert!(
+                jk.sigma_position_m >= analytic.sigma_position_m,
+                "trial {trial}: the jackknife narrowed the covariance"
+            );
+            let dp = error(&jk.e_from_camera, &truth).fixed_rows::<3>(0).norm();
+            if dp <= 3.0 * jk.sigma_position_m {
+                honest += 1;
+            }
+            if dp <= 3.0 * analytic.sigma_position_m {
+                honest_one_group += 1;
+            }
+        }
+        // Within three of its worst-axis sigmas in nearly every trial; the analytic
+        // covariance alone (every point independent) is far too narrow for shared errors.
+        assert!(unsure <= trials / 10, "{unsure} of {trials} uncertain");
+        let localized = trials - unsure;
+        assert!(
+            honest >= localized * 9 / 10,
+            "{honest} of {localized} within 3 sigma"
+        );
+        assert!(
+            honest_one_group < trials / 2,
+            "{honest_one_group} of {trials} within 3 analytic sigma: the test's shared error \
+             is too small to show anything"
+        );
     }
 
     #[test]

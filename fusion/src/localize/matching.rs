@@ -7,9 +7,10 @@
 //! dot`), a match is kept when it passes Lowe's ratio test and is mutual (each is the other's
 //! nearest), and the kept matches are verified geometrically: an essential matrix by RANSAC
 //! (OpenCV) on the query's undistorted rays and the candidate's pinhole rays, since both
-//! cameras are calibrated. The verified matches whose database keypoint has a LIDAR point
-//! become correspondences; a query keypoint verified in several candidates keeps its closest
-//! descriptor match. The query's geometry uses undistorted rays; each correspondence carries
+//! cameras are calibrated. A verified query keypoint becomes a correspondence with the LIDAR
+//! point of its closest descriptor match that has one; without one, with the point its
+//! matches in two or more candidates triangulate to from the geo-tagged poses
+//! ([`super::triangulation`]). The query's geometry uses undistorted rays; each correspondence carries
 //! the query keypoint's pixel as detected (distorted), which is what the pose stage expects.
 
 use std::collections::HashMap;
@@ -29,6 +30,7 @@ use super::features::{
 use super::index::LocalizationIndex;
 use super::marker_corners::undistort;
 use super::retrieval::retrieve;
+use super::triangulation::{triangulate, TriangulationOptions, View};
 use super::LocalizeError;
 use crate::camera::Intrinsics;
 use crate::markers::{DetectedMarker, MarkerDetector};
@@ -50,21 +52,38 @@ pub struct MatchOptions {
     pub epipolar_threshold_px: f64,
     /// RANSAC confidence.
     pub confidence: f64,
+    /// RANSAC iterations at most.
+    pub max_iterations: i32,
     /// A candidate with fewer verified matches gives no correspondences.
     pub min_verified: usize,
+    /// When a query keypoint's point is triangulated from the database images it was
+    /// verified in ([`super::triangulation`]).
+    pub triangulation: TriangulationOptions,
+    /// Database images a point is triangulated from at most (the closest descriptor
+    /// matches).
+    pub max_triangulation_views: usize,
 }
 
 impl Default for MatchOptions {
     fn default() -> Self {
         MatchOptions {
             sift: SiftOptions::default(),
-            candidates: 10,
+            // Measured on 40 phone queries of a 30 s run: 10 candidates localize 23, 20
+            // localize 27 (a view across the hallway shares features with images taken
+            // metres apart along it), for 0.1 s more per query.
+            candidates: 20,
             ratio: 0.8,
             mutual: true,
-            min_matches: 12,
+            // 8 rather than 12: a candidate with 8-11 verified matches still adds its
+            // features, and a second view of them for triangulation; a chance consensus
+            // still has to survive the essential matrix and the pose stage's own RANSAC.
+            min_matches: 8,
             epipolar_threshold_px: 1.5,
             confidence: 0.999,
-            min_verified: 12,
+            max_iterations: 1000,
+            min_verified: 8,
+            triangulation: TriangulationOptions::default(),
+            max_triangulation_views: 6,
         }
     }
 }
@@ -110,6 +129,9 @@ pub struct QueryMatches {
     pub candidates: Vec<CandidateMatch>,
     /// The merged correspondences (one per query keypoint, then four per marker).
     pub correspondences: Vec<Correspondence>,
+    /// Of the feature correspondences, those whose point was triangulated from the
+    /// database images' rays (no LIDAR point).
+    pub triangulated: usize,
     /// Markers of the index detected in the query.
     pub markers: Vec<u32>,
     /// Time per stage.
@@ -123,7 +145,8 @@ impl QueryMatches {
             .correspondences
             .iter()
             .filter_map(|c| match c.origin {
-                CorrespondenceOrigin::Feature { image } => Some(image),
+                CorrespondenceOrigin::Feature { image }
+                | CorrespondenceOrigin::Triangulated { image } => Some(image),
                 CorrespondenceOrigin::MarkerCorner { .. } => None,
             })
             .collect();
@@ -149,6 +172,17 @@ impl std::fmt::Debug for QueryMatcher<'_> {
             .field("options", &self.options)
             .finish_non_exhaustive()
     }
+}
+
+/// A database keypoint a query keypoint was verified against.
+#[derive(Debug, Clone, Copy)]
+struct Observation {
+    /// Squared descriptor distance.
+    distance2: f32,
+    /// The database image (index order).
+    image: u32,
+    /// The keypoint within it.
+    keypoint: usize,
 }
 
 /// A verified match: query keypoint, database keypoint, squared descriptor distance.
@@ -206,6 +240,7 @@ impl<'a> QueryMatcher<'a> {
             keypoints: features.len(),
             candidates: Vec::new(),
             correspondences: Vec::new(),
+            triangulated: 0,
             markers: Vec::new(),
             times: MatchTimes {
                 features_s: (t1 - t0).as_secs_f64(),
@@ -242,8 +277,8 @@ impl<'a> QueryMatcher<'a> {
             .map(|k| [f64::from(k.x), f64::from(k.y)])
             .collect();
         let rays = undistort(camera, &pixels);
-        // Per query keypoint: (squared distance, image, database keypoint).
-        let mut best: HashMap<usize, (f32, u32, usize)> = HashMap::new();
+        // Per query keypoint, every database keypoint it was verified against.
+        let mut observed: HashMap<usize, Vec<Observation>> = HashMap::new();
         for r in retrieved {
             let image = r.image as usize;
             let info = self.index.images()[image];
@@ -274,34 +309,80 @@ impl<'a> QueryMatcher<'a> {
                     report.verified = verified.len();
                     if verified.len() >= self.options.min_verified {
                         for mt in verified {
-                            if keypoints[mt.database].point_e().is_none() {
-                                continue;
+                            if keypoints[mt.database].point_e().is_some() {
+                                report.with_points += 1;
                             }
-                            report.with_points += 1;
-                            let e = best.entry(mt.query).or_insert((f32::MAX, 0, 0));
-                            if mt.distance2 < e.0 {
-                                *e = (mt.distance2, r.image, mt.database);
-                            }
+                            observed.entry(mt.query).or_default().push(Observation {
+                                distance2: mt.distance2,
+                                image: r.image,
+                                keypoint: mt.database,
+                            });
                         }
                     }
                 }
             }
             out.candidates.push(report);
         }
-        let mut merged: Vec<(usize, (f32, u32, usize))> = best.into_iter().collect();
-        merged.sort_by_key(|(q, _)| *q);
-        for (q, (_, image, db)) in merged {
+        let mut observed: Vec<(usize, Vec<Observation>)> = observed.into_iter().collect();
+        observed.sort_by_key(|(q, _)| *q);
+        for (q, mut seen) in observed {
+            seen.sort_by(|a, b| a.distance2.total_cmp(&b.distance2));
             let kp = &features.keypoints[q];
-            let Some(point_e) = self.index.keypoints(image as usize)[db].point_e() else {
-                continue;
-            };
-            out.correspondences.push(Correspondence {
-                pixel: [f64::from(kp.x), f64::from(kp.y)],
-                point_e,
-                origin: CorrespondenceOrigin::Feature { image },
+            let pixel = [f64::from(kp.x), f64::from(kp.y)];
+            // A LIDAR point of the closest descriptor match that has one; else the rays of
+            // every database image the keypoint was verified in.
+            let lidar = seen.iter().find_map(|o| {
+                let point_e = self.index.keypoints(o.image as usize)[o.keypoint].point_e()?;
+                Some(Correspondence {
+                    pixel,
+                    point_e,
+                    origin: CorrespondenceOrigin::Feature { image: o.image },
+                })
             });
+            if let Some(c) = lidar {
+                out.correspondences.push(c);
+                continue;
+            }
+            if let Some(c) = self.triangulated(pixel, &seen) {
+                out.triangulated += 1;
+                out.correspondences.push(c);
+            }
         }
         Ok(())
+    }
+
+    /// The correspondence of a query keypoint at `pixel` whose database matches `seen`
+    /// (closest descriptor first, none with a LIDAR point) triangulate from two or more
+    /// images.
+    fn triangulated(&self, pixel: [f64; 2], seen: &[Observation]) -> Option<Correspondence> {
+        let mut views: Vec<View> = Vec::with_capacity(seen.len());
+        for &Observation {
+            image, keypoint, ..
+        } in seen
+        {
+            // One view per image (the mutual check already allows one match per image).
+            if views.len() == self.options.max_triangulation_views {
+                break;
+            }
+            let info = &self.index.images()[image as usize];
+            let k = &self.index.keypoints(image as usize)[keypoint];
+            views.push(View {
+                e_from_camera: info.pose.isometry(),
+                fx: info.fx,
+                fy: info.fy,
+                cx: info.cx,
+                cy: info.cy,
+                pixel: [f64::from(k.x), f64::from(k.y)],
+            });
+        }
+        let point_e = triangulate(&views, &self.options.triangulation)?;
+        Some(Correspondence {
+            pixel,
+            point_e,
+            origin: CorrespondenceOrigin::Triangulated {
+                image: seen[0].image,
+            },
+        })
     }
 
     /// Ratio-test (and mutual) matches between the query (`n` rows of `query`) and the
@@ -388,13 +469,18 @@ impl<'a> QueryMatcher<'a> {
             .map_err(cv("Mat::from_slice_2d"))?;
         let mut mask = Mat::default();
         let threshold = self.options.epipolar_threshold_px / image.fx.max(image.fy);
-        let e = opencv::calib3d::find_essential_mat_matrix(
+        // USAC (SPRT early termination, local optimisation) rather than classic RANSAC: on
+        // the phone queries 5.3x faster (27 verifications: 0.21 s against 1.14 s) with the
+        // same localized queries; the classic loop runs to its iteration cap whenever the
+        // inlier share is low, which is most candidates.
+        let e = opencv::calib3d::find_essential_mat(
             &q,
             &d,
             &identity,
-            opencv::calib3d::RANSAC,
+            opencv::calib3d::USAC_DEFAULT,
             self.options.confidence,
             threshold,
+            self.options.max_iterations,
             &mut mask,
         )
         .map_err(cv("findEssentialMat"))?;

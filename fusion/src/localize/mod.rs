@@ -10,8 +10,10 @@
 //! 2. **retrieval** ([`retrieval`]): the database images whose global descriptors are nearest
 //!    the query's.
 //! 3. **matching** ([`matching`]): the query's features against each candidate's, with the
-//!    ratio test, a mutual check and an essential-matrix RANSAC, into 2D-3D correspondences,
-//!    plus the corners of the markers the query shows.
+//!    ratio test, a mutual check and an essential-matrix RANSAC, into 2D-3D correspondences
+//!    (the LIDAR point of the matched database keypoint, or a point triangulated from the
+//!    database images the keypoint was matched in: [`triangulation`]), plus the corners of
+//!    the markers the query shows.
 //! 4. **absolute pose** ([`absolute_pose`]): PnP in RANSAC on the correspondences, refined on
 //!    its inliers (`refine`), with its covariance, or the reason it is not sure.
 //! 5. **the query** ([`query`]): the chain for one image file, with its verdict.
@@ -29,6 +31,7 @@ pub mod query;
 mod refine;
 pub mod retrieval;
 pub mod selection;
+pub mod triangulation;
 pub mod vocabulary;
 
 use std::path::PathBuf;

@@ -28,6 +28,8 @@ pub struct QueryOutcome {
     pub candidates: Vec<CandidateMatch>,
     /// 2D-3D correspondences handed to the pose stage.
     pub correspondences: usize,
+    /// Of which with a point triangulated from the database images (no LIDAR point).
+    pub triangulated: usize,
     /// Markers detected in the query.
     pub markers: Vec<u32>,
     /// Time per matching stage.
@@ -76,6 +78,7 @@ pub fn localize_image(
         keypoints: 0,
         candidates: Vec::new(),
         correspondences: 0,
+        triangulated: 0,
         markers: Vec::new(),
         match_times: MatchTimes::default(),
         pose_s: 0.0,
@@ -103,6 +106,7 @@ fn judge(
     outcome.keypoints = matches.keypoints;
     outcome.candidates = matches.candidates.clone();
     outcome.correspondences = matches.correspondences.len();
+    outcome.triangulated = matches.triangulated;
     outcome.markers = matches.markers.clone();
     outcome.match_times = matches.times;
     if matches.keypoints == 0 && matches.markers.is_empty() {
@@ -129,7 +133,8 @@ fn judge(
                 .inliers
                 .iter()
                 .filter_map(|&i| match matches.correspondences[i].origin {
-                    CorrespondenceOrigin::Feature { image } => index
+                    CorrespondenceOrigin::Feature { image }
+                    | CorrespondenceOrigin::Triangulated { image } => index
                         .images()
                         .get(image as usize)
                         .map(|im| (im.frame_id, im.sensor)),

@@ -154,7 +154,8 @@ fn json_of(o: &QueryOutcome) -> serde_json::Value {
     match &o.verdict {
         Verdict::Unreadable(reason) | Verdict::NotLocalized(reason) => json!({
             "image": image, "localized": false, "reason": reason, "keypoints": o.keypoints,
-            "correspondences": o.correspondences, "candidates": candidates,
+            "correspondences": o.correspondences, "triangulated": o.triangulated,
+            "candidates": candidates,
             "time_s": o.time_s, "times": times,
         }),
         Verdict::Localized { pose, frames } => {
@@ -169,7 +170,8 @@ fn json_of(o: &QueryOutcome) -> serde_json::Value {
                 "reprojection_rms_px": pose.reprojection_rms_px,
                 "frames": frames.iter().map(|(f, s)| json!({"frame_id": f, "sensor": s})).collect::<Vec<_>>(),
                 "markers": o.markers, "keypoints": o.keypoints,
-                "correspondences": o.correspondences, "candidates": candidates,
+                "correspondences": o.correspondences, "triangulated": o.triangulated,
+            "candidates": candidates,
                 "time_s": o.time_s, "times": times,
             })
         }
