@@ -120,6 +120,11 @@ pub struct PoseOptions {
     /// `max_sigma_rotation_deg`, makes the query ambiguous (if it passes `min_inliers` and
     /// `min_inlier_ratio` itself). Default 0.5.
     pub ambiguity_ratio: f64,
+    /// Fewest sources (database images and markers) among the inliers. Default 3: the
+    /// points of one source share its error (see `group_jackknife`), which only a
+    /// comparison of three or more sources measures; with fewer the covariance could only
+    /// be the independent-errors one, measured 5.5x too narrow on such a query.
+    pub min_sources: usize,
 }
 
 impl Default for PoseOptions {
@@ -132,6 +137,7 @@ impl Default for PoseOptions {
             max_sigma_position_m: 0.2,
             max_sigma_rotation_deg: 2.0,
             ambiguity_ratio: 0.5,
+            min_sources: JACKKNIFE_MIN_GROUPS,
         }
     }
 }
@@ -215,6 +221,20 @@ pub enum PoseRejection {
         spread_px: f64,
         /// The minimum (`PoseOptions::min_image_spread` times the image diagonal).
         required_px: f64,
+    },
+    /// The inliers come from too few database images and markers to measure the error they
+    /// share.
+    #[error(
+        "too few sources: the {inliers} inliers come from {sources} database images or \
+         markers (need {required}: fewer cannot show the error their points share)"
+    )]
+    FewSources {
+        /// Inliers.
+        inliers: usize,
+        /// Database images and markers among them.
+        sources: usize,
+        /// `PoseOptions::min_sources`.
+        required: usize,
     },
     /// A pose was found, but its covariance is too large to trust.
     #[error(
@@ -408,6 +428,17 @@ pub fn estimate_absolute_pose(
             points: inliers.len(),
             spread_px,
             required_px: required_spread_px,
+        });
+    }
+
+    let mut sources: Vec<u64> = inliers.iter().map(|&i| problem.groups[i]).collect();
+    sources.sort_unstable();
+    sources.dedup();
+    if sources.len() < options.min_sources {
+        return Err(PoseRejection::FewSources {
+            inliers: inliers.len(),
+            sources: sources.len(),
+            required: options.min_sources,
         });
     }
 
@@ -854,11 +885,18 @@ mod tests {
             out.push(Correspondence {
                 pixel: [u + noise_px * rng.normal(), v + noise_px * rng.normal()],
                 point_e,
-                origin: CorrespondenceOrigin::Feature { image: 0 },
+                // Four database images (sources), so the pose stage can measure their
+                // shared error.
+                origin: CorrespondenceOrigin::Feature {
+                    image: (out.len() % 4) as u32,
+                },
             });
         }
         out
     }
+
+    /// The database image the test mismatches claim to come from.
+    const OUTLIER_IMAGE: u32 = 100;
 
     /// `n` mismatches: a random pixel paired with a point of the hallway somewhere else.
     fn outliers(rng: &mut Rng, camera: &Intrinsics, n: usize) -> Vec<Correspondence> {
@@ -866,7 +904,9 @@ mod tests {
         let mut points = inliers(rng, camera, &elsewhere, n, 0.0);
         for c in &mut points {
             c.pixel = random_pixel(rng, camera);
-            c.origin = CorrespondenceOrigin::Feature { image: 1 };
+            c.origin = CorrespondenceOrigin::Feature {
+                image: OUTLIER_IMAGE,
+            };
         }
         points
     }
@@ -922,13 +962,20 @@ mod tests {
                     ..*c
                 })
                 .collect();
+            let one_source = PoseOptions {
+                min_sources: 1,
+                ..options
+            };
             let (jk, analytic) = match (
                 estimate_absolute_pose(&camera, &grouped, &options),
-                estimate_absolute_pose(&camera, &one_group, &options),
+                estimate_absolute_pose(&camera, &one_group, &one_source),
             ) {
                 (Ok(jk), Ok(analytic)) => (jk, analytic),
                 // Saying it is unsure is honest too; not often, though (below).
-                (Err(PoseRejection::Uncertain { .. }), Ok(_)) => {
+                (
+                    Err(PoseRejection::Uncertain { .. } | PoseRejection::FewSources { .. }),
+                    Ok(_),
+                ) => {
                     unsure += 1;
                     continue;
                 }
@@ -980,7 +1027,12 @@ mod tests {
                 .inliers
                 .iter()
                 .filter(|&&i| {
-                    correspondences[i].origin == CorrespondenceOrigin::Feature { image: 0 }
+                    !matches!(
+                        correspondences[i].origin,
+                        CorrespondenceOrigin::Feature {
+                            image: OUTLIER_IMAGE
+                        }
+                    )
                 })
                 .count();
             assert_eq!(

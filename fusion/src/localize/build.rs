@@ -6,7 +6,9 @@
 //!    threads fed over a crossbeam channel, each selected image decoded from the frame store,
 //!    rectified with its sensor's intrinsics and its SIFT features extracted
 //!    ([`super::features`]);
-//! 3. each keypoint's 3D point from the map ([`super::points`]), on the pool;
+//! 3. each keypoint's 3D point from the map ([`super::points`]), on the pool; then, for the
+//!    keypoints it gives none, a point triangulated from tracks across neighbouring database
+//!    images ([`super::tracks`]: the pairs matched on the pool);
 //! 4. the vocabulary, trained on the indexed images' descriptors, and every image's VLAD
 //!    vector ([`super::vocabulary`]);
 //! 5. the markers' corners ([`super::marker_corners`]);
@@ -37,6 +39,9 @@ use super::lidar_map::{
 use super::marker_corners::{marker_corners, MarkerInputs};
 use super::points::{keypoint_points, DepthOptions, ImageGeometry};
 use super::selection::{select_frames, SelectionOptions};
+use super::tracks::{
+    match_pair, neighbour_pairs, triangulate_tracks, TrackImage, TrackOptions, TrackStats,
+};
 use super::vocabulary::{Vocabulary, VocabularyOptions};
 use super::LocalizeError;
 use crate::camera::{DecodeParams, Intrinsics};
@@ -51,6 +56,8 @@ pub struct IndexOptions {
     pub sift: SiftOptions,
     /// Keypoint depth from the map.
     pub depth: DepthOptions,
+    /// Triangulated points for the keypoints the map gives none.
+    pub tracks: TrackOptions,
     /// The LIDAR map.
     pub map: MapOptions,
     /// The retrieval vocabulary.
@@ -69,6 +76,7 @@ impl Default for IndexOptions {
                 ..SiftOptions::default()
             },
             depth: DepthOptions::default(),
+            tracks: TrackOptions::default(),
             map: MapOptions::default(),
             vocabulary: VocabularyOptions::default(),
             workers: 0,
@@ -79,7 +87,7 @@ impl Default for IndexOptions {
 /// Where the build is, for a progress bar.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
 pub struct IndexProgress {
-    /// The stage: `features`, `points`, `vocabulary`, `writing`.
+    /// The stage: `features`, `points`, `tracks`, `vocabulary`, `writing`.
     pub stage: &'static str,
     /// Items of the stage done.
     pub done: u64,
@@ -104,6 +112,9 @@ pub struct IndexSummary {
     pub keypoints: u64,
     /// Of which with a 3D point.
     pub points: u64,
+    /// Of those, triangulated from tracks across neighbouring images (the rest are the
+    /// LIDAR map's).
+    pub tracks: TrackStats,
     /// Markers with corners.
     pub markers: usize,
     /// Voxels of the LIDAR map.
@@ -319,8 +330,39 @@ pub fn build_index(
         };
         keypoint_points(&map, &geometry, &e.features.keypoints, &options.depth)
     });
+    // Stage 3b: tracks across neighbouring images give the keypoints the map missed a
+    // triangulated point.
+    let mut points = points;
+    let track_images: Vec<TrackImage> = kept
+        .iter()
+        .map(|(i, e)| TrackImage {
+            e_from_camera: selected[*i].tagged.pose.environment_from_sensor,
+            camera_matrix: e.camera_matrix,
+            keypoints: &e.features.keypoints,
+            descriptors: &e.features.descriptors,
+        })
+        .collect();
+    let pairs = neighbour_pairs(&track_images, &options.tracks);
+    let pair_matches = parallel_map(&pairs, workers, progress, "tracks", |&(i, j)| {
+        match_pair(&track_images[i], &track_images[j], &options.tracks)
+    });
+    let lidar_points: usize = points.iter().flatten().filter(|p| p.is_some()).count();
+    let tracks = triangulate_tracks(
+        &track_images,
+        &pairs,
+        &pair_matches,
+        &mut points,
+        &options.tracks,
+    );
+    drop(pair_matches);
     let points_s = t_points.elapsed().as_secs_f64();
-    log::info!("3D points in {points_s:.1} s");
+    log::info!(
+        "3D points in {points_s:.1} s: {lidar_points} from the LIDAR map, {} more from {} \
+         tracks over {} image pairs",
+        tracks.new_points,
+        tracks.triangulated_tracks,
+        tracks.pairs
+    );
 
     // Stage 4: vocabulary and VLAD.
     let t_vocab = Instant::now();
@@ -459,6 +501,7 @@ pub fn build_index(
         failed_images,
         keypoints: n_keypoints,
         points: n_points,
+        tracks,
         markers: n_markers,
         map_points: map.points.len(),
         map_returns: map_stats.returns,

@@ -2,10 +2,9 @@
 //! descriptor matches verified by an essential-matrix RANSAC, and the 2D-3D correspondences
 //! the absolute-pose stage takes, plus the corners of the ArUco markers the query shows.
 //!
-//! Per candidate, every query descriptor is compared with every candidate descriptor (one
-//! f32 matrix product, faer's GEMM: the distance matrix of RootSIFT unit vectors is `2 - 2
-//! dot`), a match is kept when it passes Lowe's ratio test and is mutual (each is the other's
-//! nearest), and the kept matches are verified geometrically: an essential matrix by RANSAC
+//! Per candidate, every query descriptor is compared with every candidate descriptor
+//! ([`super::nearest`]: Lowe's ratio test and the mutual check over one matrix product), and
+//! the kept matches are verified geometrically: an essential matrix by RANSAC
 //! (OpenCV) on the query's undistorted rays and the candidate's pinhole rays, since both
 //! cameras are calibrated. A verified query keypoint becomes a correspondence with the LIDAR
 //! point of its closest descriptor match that has one; without one, with the point its
@@ -16,19 +15,16 @@
 use std::collections::HashMap;
 use std::time::Instant;
 
-use faer::linalg::matmul::matmul;
-use faer::{Accum, MatMut, MatRef, Par};
 use nalgebra::Vector3;
 use opencv::core::{Mat, Point2d, Point2f, Size, TermCriteria, TermCriteria_Type, Vector};
 use opencv::imgproc;
 use opencv::prelude::*;
 
 use super::absolute_pose::{Correspondence, CorrespondenceOrigin};
-use super::features::{
-    cv, FeatureExtractor, Features, SiftOptions, DESCRIPTOR_LEN, DESCRIPTOR_SCALE,
-};
+use super::features::{cv, FeatureExtractor, Features, SiftOptions, DESCRIPTOR_LEN};
 use super::index::LocalizationIndex;
 use super::marker_corners::undistort;
+use super::nearest::{ratio_matches, DescriptorSet};
 use super::retrieval::retrieve;
 use super::triangulation::{triangulate, TriangulationOptions, View};
 use super::LocalizeError;
@@ -162,7 +158,7 @@ pub struct QueryMatcher<'a> {
     options: MatchOptions,
     extractor: FeatureExtractor,
     detector: Option<MarkerDetector>,
-    candidate: Vec<f32>,
+    candidate: DescriptorSet,
     dots: Vec<f32>,
 }
 
@@ -205,7 +201,7 @@ impl<'a> QueryMatcher<'a> {
             options,
             extractor: FeatureExtractor::new(options.sift)?,
             detector,
-            candidate: Vec::new(),
+            candidate: DescriptorSet::default(),
             dots: Vec::new(),
         })
     }
@@ -269,8 +265,7 @@ impl<'a> QueryMatcher<'a> {
         out: &mut QueryMatches,
     ) -> Result<(), LocalizeError> {
         let n = features.len();
-        let query = to_f32(&features.descriptors);
-        let query_norm2 = norms2(&query);
+        let query = DescriptorSet::new(&features.descriptors);
         let pixels: Vec<[f64; 2]> = features
             .keypoints
             .iter()
@@ -294,14 +289,23 @@ impl<'a> QueryMatcher<'a> {
                 with_points: 0,
             };
             if m >= 2 && n >= 2 {
-                self.candidate.clear();
-                self.candidate
-                    .extend(db.iter().map(|&b| f32::from(b) / DESCRIPTOR_SCALE));
-                let matches = self.mutual_matches(&query, &query_norm2, n, m);
+                self.candidate.fill(db);
+                let matches = ratio_matches(
+                    &query,
+                    &self.candidate,
+                    self.options.ratio,
+                    self.options.mutual,
+                    &mut self.dots,
+                );
                 report.matches = matches.len();
                 let matches: Vec<Match> = matches
                     .into_iter()
-                    .filter(|m| rays[m.query].is_some())
+                    .filter(|m| rays[m.a].is_some())
+                    .map(|m| Match {
+                        query: m.a,
+                        database: m.b,
+                        distance2: m.distance2,
+                    })
                     .collect();
                 if matches.len() >= self.options.min_matches.max(5) {
                     let keypoints = self.index.keypoints(image);
@@ -383,60 +387,6 @@ impl<'a> QueryMatcher<'a> {
                 image: seen[0].image,
             },
         })
-    }
-
-    /// Ratio-test (and mutual) matches between the query (`n` rows of `query`) and the
-    /// candidate in `self.candidate` (`m` rows).
-    fn mutual_matches(
-        &mut self,
-        query: &[f32],
-        query_norm2: &[f32],
-        n: usize,
-        m: usize,
-    ) -> Vec<Match> {
-        let cand_norm2 = norms2(&self.candidate);
-        self.dots.resize(m * n, 0.0);
-        // dots (m x n, column-major: column i holds query i against every candidate row).
-        let lhs = MatRef::from_row_major_slice(&self.candidate[..], m, DESCRIPTOR_LEN);
-        let rhs = MatRef::from_row_major_slice(query, n, DESCRIPTOR_LEN).transpose();
-        let dst = MatMut::from_column_major_slice_mut(&mut self.dots[..], m, n);
-        matmul(dst, Accum::Replace, lhs, rhs, 1.0f32, Par::Seq);
-        let ratio2 = self.options.ratio * self.options.ratio;
-        // Best query per candidate row, for the mutual check.
-        let mut col_best = vec![(f32::MAX, usize::MAX); m];
-        let mut row_best = Vec::with_capacity(n);
-        for (i, &qn) in query_norm2.iter().enumerate().take(n) {
-            let column = &self.dots[i * m..(i + 1) * m];
-            let (mut d1, mut d2, mut j1) = (f32::MAX, f32::MAX, usize::MAX);
-            for (j, &dot) in column.iter().enumerate() {
-                let d = qn + cand_norm2[j] - 2.0 * dot;
-                if d < d1 {
-                    d2 = d1;
-                    d1 = d;
-                    j1 = j;
-                } else if d < d2 {
-                    d2 = d;
-                }
-                if d < col_best[j].0 {
-                    col_best[j] = (d, i);
-                }
-            }
-            row_best.push((d1, d2, j1));
-        }
-        row_best
-            .into_iter()
-            .enumerate()
-            .filter(|&(i, (d1, d2, j1))| {
-                j1 != usize::MAX
-                    && d1.max(0.0) < ratio2 * d2.max(0.0)
-                    && (!self.options.mutual || col_best[j1].1 == i)
-            })
-            .map(|(i, (d1, _, j1))| Match {
-                query: i,
-                database: j1,
-                distance2: d1.max(0.0),
-            })
-            .collect()
     }
 
     /// The matches consistent with one essential matrix between the query's rays and the
@@ -575,17 +525,4 @@ impl QueryMatcher<'_> {
         }
         Ok(found)
     }
-}
-
-fn to_f32(bytes: &[u8]) -> Vec<f32> {
-    bytes
-        .iter()
-        .map(|&b| f32::from(b) / DESCRIPTOR_SCALE)
-        .collect()
-}
-
-fn norms2(rows: &[f32]) -> Vec<f32> {
-    rows.chunks_exact(DESCRIPTOR_LEN)
-        .map(|r| r.iter().map(|v| v * v).sum())
-        .collect()
 }

@@ -4,7 +4,8 @@
 //! 1. **index** (`truthcart index RUN_DIR`, [`build::build_index`]): the database images that
 //!    matter, chosen by pose ([`selection`]); their SIFT features ([`features`]); a metric 3D
 //!    point in E for every keypoint the LIDAR map gives reliable depth to ([`lidar_map`],
-//!    [`points`]); a VLAD global descriptor per image over a vocabulary trained on the run's
+//!    [`points`]) and, for the others, one triangulated from tracks across neighbouring
+//!    database images ([`tracks`]); a VLAD global descriptor per image over a vocabulary trained on the run's
 //!    own features ([`vocabulary`]); the ArUco markers' corners in E ([`marker_corners`]);
 //!    all stored in `RUN_DIR/localize/` ([`index`], whose doc is the format).
 //! 2. **retrieval** ([`retrieval`]): the database images whose global descriptors are nearest
@@ -26,11 +27,13 @@ pub mod index;
 pub mod lidar_map;
 pub mod marker_corners;
 pub mod matching;
+pub mod nearest;
 pub mod points;
 pub mod query;
 mod refine;
 pub mod retrieval;
 pub mod selection;
+pub mod tracks;
 pub mod triangulation;
 pub mod vocabulary;
 

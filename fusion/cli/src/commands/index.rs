@@ -76,7 +76,8 @@ pub fn run(args: IndexArgs) -> anyhow::Result<ExitCode> {
         let s = &summary;
         println!(
             "index -> {}: {} of {} geo-tagged images (per sensor s0..s5: {:?}; {} failed), \
-             {} keypoints, {} with a LIDAR point ({:.0}%), {} markers",
+             {} keypoints, {} with a 3D point ({:.0}%: {} from the LIDAR map, {} triangulated \
+             from {} tracks over {} image pairs), {} markers",
             s.dir.display(),
             s.indexed_images,
             s.tagged_images,
@@ -85,6 +86,10 @@ pub fn run(args: IndexArgs) -> anyhow::Result<ExitCode> {
             s.keypoints,
             s.points,
             100.0 * s.points as f64 / s.keypoints.max(1) as f64,
+            s.points - s.tracks.new_points as u64,
+            s.tracks.new_points,
+            s.tracks.triangulated_tracks,
+            s.tracks.pairs,
             s.markers
         );
         println!(
