@@ -54,6 +54,14 @@ const REFINE_ROUNDS: usize = 4;
 /// the way to the threshold start losing weight, well beyond the pixel noise of a good match.
 const HUBER_FRACTION_OF_THRESHOLD: f64 = 1.0 / 3.0;
 
+/// Points whose scatter is thinner than this share of its middle extent lie on one plane
+/// (a wall's posters and signs stand out of it by millimetres).
+const PLANAR_RATIO: f64 = 0.1;
+
+/// A planar rival whose reprojection RMS is within this factor of the pose's fits as well
+/// (pixel noise makes the two differ by tens of percent either way).
+const PLANAR_RIVAL_RMS_RATIO: f64 = 1.5;
+
 /// Fewest leave-one-group-out poses the jackknife covariance is formed from: with two, the
 /// spread is one difference.
 const JACKKNIFE_MIN_GROUPS: usize = 3;
@@ -472,6 +480,15 @@ pub fn estimate_absolute_pose(
     if let Some(rival) = rival(&problem, &refined.e_from_camera, &inliers, options)? {
         return Err(rival);
     }
+    if let Some(rival) = planar_rival(
+        &problem,
+        &refined.e_from_camera,
+        &inliers,
+        refined.rms_px,
+        options,
+    )? {
+        return Err(rival);
+    }
 
     Ok(AbsolutePose {
         e_from_camera: refined.e_from_camera,
@@ -704,6 +721,127 @@ fn rival(
     }))
 }
 
+/// The planar two-fold ambiguity: when the inliers' points lie on one plane, PnP has two
+/// solutions (the plane tilted either way about the line of sight, Schweighofer and Pinz),
+/// told apart only by perspective, which a plane small in the image barely shows. OpenCV's
+/// IPPE gives both; each is refined on the inliers, and if the one farther from `pose` keeps
+/// at least `ambiguity_ratio` of the inliers within the threshold at a reprojection RMS within
+/// [`PLANAR_RIVAL_RMS_RATIO`] of the pose's, and lies farther than the accepted uncertainty,
+/// the query is ambiguous. Seen on a phone photo of a sign and a poster on one wall: 39
+/// inliers, a pose 2.2 m / 79 deg off with a 1-sigma of 4.6 cm / 1.5 deg.
+fn planar_rival(
+    problem: &Problem,
+    pose: &Isometry3<f64>,
+    inliers: &[usize],
+    rms_px: f64,
+    options: &PoseOptions,
+) -> Result<Option<PoseRejection>, PoseRejection> {
+    if !is_planar(problem, inliers) {
+        return Ok(None);
+    }
+    let object: Vector<Point3d> = inliers
+        .iter()
+        .map(|&i| {
+            let p = problem.points[i];
+            Point3d::new(p[0], p[1], p[2])
+        })
+        .collect();
+    let image: Vector<Point2d> = inliers
+        .iter()
+        .map(|&i| Point2d::new(problem.undistorted[i][0], problem.undistorted[i][1]))
+        .collect();
+    let lens = &problem.lens;
+    let k = Mat::from_slice_2d(&[
+        [lens.fx, 0.0, lens.cx],
+        [0.0, lens.fy, lens.cy],
+        [0.0, 0.0, 1.0],
+    ])
+    .cv("Mat::from_slice_2d(K)")?;
+    let mut rvecs = Vector::<Mat>::new();
+    let mut tvecs = Vector::<Mat>::new();
+    let mut errors = Mat::default();
+    calib3d::solve_pnp_generic(
+        &object,
+        &image,
+        &k,
+        &Mat::default(),
+        &mut rvecs,
+        &mut tvecs,
+        false,
+        calib3d::SolvePnPMethod::SOLVEPNP_IPPE,
+        &opencv::core::no_array(),
+        &opencv::core::no_array(),
+        &mut errors,
+    )
+    .cv("solvePnPGeneric(IPPE)")?;
+    let threshold = options.reprojection_threshold_px;
+    let huber_px = threshold * HUBER_FRACTION_OF_THRESHOLD;
+    let needed = (options.ambiguity_ratio * inliers.len() as f64).ceil() as usize;
+    for (rvec, tvec) in rvecs.iter().zip(tvecs.iter()) {
+        let Some(start) = pose_from_vectors(&rvec, &tvec)? else {
+            continue;
+        };
+        let Some(r) = refine::refine(
+            &problem.lens,
+            &start,
+            &problem.pixels,
+            &problem.points,
+            inliers,
+            huber_px,
+        ) else {
+            continue;
+        };
+        let separation_m = (r.e_from_camera.translation.vector - pose.translation.vector).norm();
+        let separation_deg = r
+            .e_from_camera
+            .rotation
+            .angle_to(&pose.rotation)
+            .to_degrees();
+        if separation_m <= options.max_sigma_position_m
+            && separation_deg <= options.max_sigma_rotation_deg
+        {
+            continue;
+        }
+        let support = problem
+            .inliers_of(&r.e_from_camera, inliers, threshold)
+            .len();
+        if support >= needed.max(options.min_inliers) && r.rms_px <= PLANAR_RIVAL_RMS_RATIO * rms_px
+        {
+            return Ok(Some(PoseRejection::Ambiguous {
+                inliers: inliers.len(),
+                rival_inliers: support,
+                separation_m,
+                separation_deg,
+            }));
+        }
+    }
+    Ok(None)
+}
+
+/// Whether the points of `subset` lie on one plane: the smallest standard deviation of
+/// their scatter below [`PLANAR_RATIO`] of the middle one.
+fn is_planar(problem: &Problem, subset: &[usize]) -> bool {
+    if subset.len() < 4 {
+        return false;
+    }
+    let n = subset.len() as f64;
+    let mean = subset.iter().fold(Vector3::zeros(), |m, &i| {
+        m + Vector3::from(problem.points[i]) / n
+    });
+    let mut cov = nalgebra::Matrix3::zeros();
+    for &i in subset {
+        let d = Vector3::from(problem.points[i]) - mean;
+        cov += d * d.transpose() / n;
+    }
+    let mut ev: Vec<f64> = cov
+        .symmetric_eigenvalues()
+        .iter()
+        .map(|v| v.max(0.0).sqrt())
+        .collect();
+    ev.sort_by(|a, b| a.total_cmp(b));
+    ev[0] < PLANAR_RATIO * ev[1]
+}
+
 /// PnP in USAC (MSAC scoring, inner local optimisation) on the undistorted pixels of
 /// `subset`, with enough samples to find a consensus of `min_ratio` of them: the camera in E,
 /// or `None` when no consensus was found.
@@ -758,6 +896,15 @@ fn ransac(
     if !found || rvec.total() != 3 || tvec.total() != 3 {
         return Ok(None);
     }
+    pose_from_vectors(&rvec, &tvec)
+}
+
+/// The camera in E from OpenCV's `rvec`, `tvec` (camera from E: `X_c = R X + t`); `None`
+/// when they are not finite.
+fn pose_from_vectors(rvec: &Mat, tvec: &Mat) -> Result<Option<Isometry3<f64>>, PoseRejection> {
+    if rvec.total() != 3 || tvec.total() != 3 {
+        return Ok(None);
+    }
     let read = |m: &Mat| -> Result<Vector3<f64>, PoseRejection> {
         let mut v = Vector3::zeros();
         for (i, x) in v.iter_mut().enumerate() {
@@ -765,11 +912,10 @@ fn ransac(
         }
         Ok(v)
     };
-    let (r, t) = (read(&rvec)?, read(&tvec)?);
+    let (r, t) = (read(rvec)?, read(tvec)?);
     if !(r.iter().chain(t.iter()).all(|v| v.is_finite())) {
         return Ok(None);
     }
-    // OpenCV returns the camera from E (X_c = R X + t); the pose is its inverse.
     let camera_from_e =
         Isometry3::from_parts(Translation3::from(t), UnitQuaternion::from_scaled_axis(r));
     Ok(Some(camera_from_e.inverse()))
@@ -933,6 +1079,64 @@ mod tests {
         let dc = estimate.translation.vector - truth.translation.vector;
         let dr = (estimate.rotation * truth.rotation.inverse()).scaled_axis();
         Vector6::new(dc.x, dc.y, dc.z, dr.x, dr.y, dr.z)
+    }
+
+    /// A poster on a wall, small in the image: the planar two-fold ambiguity (the plane
+    /// tilted one way or the other reprojects alike), which PnP resolves by noise alone.
+    #[test]
+    fn a_small_planar_patch_is_never_a_confident_wrong_pose() {
+        let camera = phone();
+        let options = PoseOptions::default();
+        let mut rng = Rng::new(23);
+        let (mut wrong, mut refused, trials) = (0, 0, 40);
+        for _ in 0..trials {
+            let truth = random_pose(&mut rng);
+            // A 0.5 m poster 4-8 m ahead, tilted up to 25 deg from facing the camera.
+            let depth = 4.0 + 4.0 * rng.uniform();
+            let tilt = Rotation3::from_euler_angles(
+                (50.0 * rng.uniform() - 25.0f64).to_radians(),
+                (50.0 * rng.uniform() - 25.0f64).to_radians(),
+                0.0,
+            );
+            let mut correspondences = Vec::new();
+            while correspondences.len() < 40 {
+                let local = Vector3::new(rng.uniform() - 0.5, rng.uniform() - 0.5, 0.0) * 0.5;
+                let in_camera = tilt * local + Vector3::new(0.0, 0.0, depth);
+                let Some([u, v]) = camera.project(in_camera.into()) else {
+                    continue;
+                };
+                let p = truth.transform_point(&Point3::from(in_camera));
+                correspondences.push(Correspondence {
+                    pixel: [u + 1.5 * rng.normal(), v + 1.5 * rng.normal()],
+                    point_e: [p.x, p.y, p.z],
+                    origin: CorrespondenceOrigin::Feature {
+                        image: (correspondences.len() % 4) as u32,
+                    },
+                });
+            }
+            match estimate_absolute_pose(&camera, &correspondences, &options) {
+                Ok(pose) => {
+                    let e = error(&pose.e_from_camera, &truth);
+                    let (dp, da) = (
+                        e.fixed_rows::<3>(0).norm(),
+                        e.fixed_rows::<3>(3).norm().to_degrees(),
+                    );
+                    // Wrong: off by more than three sigmas and more than (25 cm, 2 deg).
+                    if (dp > 3.0 * pose.sigma_position_m && dp > 0.25)
+                        || (da > 3.0 * pose.sigma_rotation_deg && da > 2.0)
+                    {
+                        wrong += 1;
+                    }
+                }
+                Err(_) => refused += 1,
+            }
+        }
+        // Without the planar rival check: 3 of 40 wrong, one 3.6 m / 33 deg off (the
+        // flipped plane) with a 1-sigma of 0.18 m / 1.7 deg.
+        assert_eq!(
+            wrong, 0,
+            "{wrong} of {trials} confidently wrong ({refused} refused)"
+        );
     }
 
     /// Five database images' worth of correspondences, each image's points moved by one
