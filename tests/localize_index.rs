@@ -44,6 +44,11 @@ fn stderr(out: &std::process::Output) -> String {
     String::from_utf8_lossy(&out.stderr).into_owned()
 }
 
+/// A correct 2D-3D pair reprojects this close at the frame's geo-tag, pixels: a LIDAR point is
+/// good to about a centimetre and a point triangulated from the database images to 2 cm (the
+/// tracks' 1-sigma bar), 1-5 px at 1-2 m in these 808x616 images; a mismatch lands tens of
+/// pixels away.
+const PAIR_TOLERANCE_PX: f64 = 5.0;
 #[test]
 fn a_fused_run_is_indexed_with_metric_points_retrieval_and_exports() {
     let tmp = tempfile::tempdir().expect("tempdir");
@@ -141,7 +146,7 @@ fn a_fused_run_is_indexed_with_metric_points_retrieval_and_exports() {
                 let p = inv * Point3::from(c.point_e);
                 let u = camera.fx * p.x / p.z + camera.cx;
                 let v = camera.fy * p.y / p.z + camera.cy;
-                p.z > 0.0 && (u - c.pixel[0]).hypot(v - c.pixel[1]) < 3.0
+                p.z > 0.0 && (u - c.pixel[0]).hypot(v - c.pixel[1]) < PAIR_TOLERANCE_PX
             })
             .count();
         all_pairs += m.correspondences.len();
@@ -161,7 +166,8 @@ fn a_fused_run_is_indexed_with_metric_points_retrieval_and_exports() {
     );
     assert!(
         correct_pairs * 4 >= all_pairs * 3,
-        "{correct_pairs} of {all_pairs} 2D-3D pairs reproject within 3 px at the geo-tag"
+        "{correct_pairs} of {all_pairs} 2D-3D pairs reproject within {PAIR_TOLERANCE_PX} px at \
+         the geo-tag"
     );
 
     // The LIDAR map as PLY: a header Open3D reads and the point count it announces.

@@ -119,7 +119,10 @@ pub struct PoseOptions {
     /// inliers lie along a line (a plane seen edge-on, collinear points) or in a patch, and the
     /// pose is ill-determined.
     pub min_image_spread: f64,
-    /// Largest 1-sigma position uncertainty (the worst axis), metres. Default 0.2.
+    /// Largest 1-sigma position uncertainty (the worst axis), metres. Default 0.1: the
+    /// issue's bound for a localized phone is (10 cm, 1 deg), which a pose uncertain by more
+    /// cannot claim. Measured: every correct pose of 80 phone queries had at most 6.8 cm; a
+    /// wrong one (an identical fire sign 6 m away, 34 inliers) had 10.1 cm.
     pub max_sigma_position_m: f64,
     /// Largest 1-sigma rotation uncertainty (the worst axis), degrees. Default 2.
     pub max_sigma_rotation_deg: f64,
@@ -142,7 +145,7 @@ impl Default for PoseOptions {
             min_inliers: 15,
             min_inlier_ratio: 0.1,
             min_image_spread: 0.01,
-            max_sigma_position_m: 0.2,
+            max_sigma_position_m: 0.1,
             max_sigma_rotation_deg: 2.0,
             ambiguity_ratio: 0.5,
             min_sources: JACKKNIFE_MIN_GROUPS,

@@ -297,7 +297,7 @@ mod tests {
 
     const K: [[f64; 3]; 3] = [[400.0, 0.0, 404.0], [0.0, 400.0, 308.0], [0.0, 0.0, 1.0]];
 
-    /// A camera at `x` along a wall at y = 3 m, looking at it (sensor z = E +y).
+    /// A camera at `x` along a wall at y = 2 m, looking at it (sensor z = E +y).
     fn camera_at(x: f64) -> Isometry3<f64> {
         let look = UnitQuaternion::from_matrix(&Matrix3::new(
             1.0, 0.0, 0.0, //
@@ -328,11 +328,11 @@ mod tests {
 
     #[test]
     fn wall_points_seen_from_three_images_are_triangulated_to_the_wall() {
-        // Points on the wall y = 3, above the LIDAR (no point from the map).
+        // Points on the wall y = 2, above the LIDAR (no point from the map).
         let wall: Vec<Point3<f64>> = (0..60)
-            .map(|i| Point3::new(-1.0 + 0.05 * i as f64, 3.0, 1.5 + 0.02 * (i % 9) as f64))
+            .map(|i| Point3::new(-1.0 + 0.05 * i as f64, 2.0, 1.5 + 0.02 * (i % 9) as f64))
             .collect();
-        let poses = [camera_at(0.0), camera_at(0.4), camera_at(0.8)];
+        let poses = [camera_at(0.0), camera_at(0.5), camera_at(1.0)];
         let mut kps: Vec<Vec<Keypoint>> = Vec::new();
         let mut descs: Vec<Vec<u8>> = Vec::new();
         for pose in &poses {
@@ -373,15 +373,15 @@ mod tests {
             for (k, p) in pts.iter().enumerate().skip(usize::from(i == 0)) {
                 let Some(p) = p else { continue };
                 // The keypoint's pixel is rounded to f32: well under a millimetre here.
-                assert!((p[1] - 3.0).abs() < 0.005, "image {i} keypoint {k}: {p:?}");
+                assert!((p[1] - 2.0).abs() < 0.005, "image {i} keypoint {k}: {p:?}");
             }
         }
     }
 
     #[test]
     fn a_match_off_its_epipolar_line_is_refused() {
-        let p = Point3::new(0.2, 3.0, 1.6);
-        let elsewhere = Point3::new(0.2, 3.0, 1.9);
+        let p = Point3::new(0.2, 2.0, 1.6);
+        let elsewhere = Point3::new(0.2, 2.0, 1.9);
         let (a, b) = (camera_at(0.0), camera_at(0.5));
         let ka = [keypoint_of(&a, &p).expect("in view")];
         let kb = [keypoint_of(&b, &elsewhere).expect("in view")];
@@ -404,7 +404,7 @@ mod tests {
             keypoints: &kb2,
             descriptors: &db2,
         };
-        // Row 0 matches row 0 by descriptor, but 0.3 m off in height is ~40 px off the line.
+        // Row 0 matches row 0 by descriptor, but 0.3 m off in height is ~60 px off the line.
         let m = match_pair(&ia, &ib, &TrackOptions::default());
         assert!(!m.contains(&(0, 0)), "{m:?}");
     }

@@ -14,7 +14,9 @@
 //! refined by Gauss-Newton on the reprojection error in every image; it is kept only when it
 //! reprojects within `max_reprojection_px` in every view, lies in front of each at a sane
 //! depth, and the rays meet at `min_angle_deg` or more: a narrow angle leaves depth
-//! ill-determined (at 2 deg and 1 px, about 4 % of the depth). A view that disagrees (a
+//! ill-determined (at 2 deg and 1 px, about 4 % of the depth), and only when its own
+//! uncertainty (propagated from the keypoints' `keypoint_sigma_px`) is at most `max_sigma_m`.
+//! A view that disagrees (a
 //! mismatch in one of the images) is dropped and the rest retried, while two remain.
 
 use nalgebra::{Isometry3, Matrix2x3, Matrix3, Point3, Vector2, Vector3};
@@ -47,6 +49,13 @@ pub struct TriangulationOptions {
     pub min_depth_m: f64,
     /// See `min_depth_m`.
     pub max_depth_m: f64,
+    /// Standard deviation of a keypoint's position, pixels (the triangulated point's
+    /// uncertainty is propagated from it).
+    pub keypoint_sigma_px: f64,
+    /// Largest 1-sigma uncertainty of the point along its worst axis, metres: a far point
+    /// seen over a short baseline meets the angle test yet is uncertain in depth by tens of
+    /// centimetres.
+    pub max_sigma_m: f64,
 }
 
 impl Default for TriangulationOptions {
@@ -58,6 +67,11 @@ impl Default for TriangulationOptions {
             min_angle_deg: 2.0,
             min_depth_m: 0.3,
             max_depth_m: 30.0,
+            keypoint_sigma_px: 0.5,
+            // The LIDAR map's points are good to about a centimetre; a triangulated point
+            // should be comparable (measured on the index test: with the angle test alone
+            // the 95th percentile of the tracks' points was 11 cm off the true surfaces).
+            max_sigma_m: 0.02,
         }
     }
 }
@@ -66,7 +80,7 @@ impl Default for TriangulationOptions {
 pub fn triangulate(views: &[View], options: &TriangulationOptions) -> Option<[f64; 3]> {
     let mut views: Vec<View> = views.to_vec();
     while views.len() >= 2 {
-        let p = refine(&views, meeting_point(&views)?)?;
+        let (p, information) = refine(&views, meeting_point(&views)?)?;
         let errors: Vec<f64> = views
             .iter()
             .map(|v| reprojection_error(v, &p).unwrap_or(f64::INFINITY))
@@ -76,7 +90,14 @@ pub fn triangulate(views: &[View], options: &TriangulationOptions) -> Option<[f6
             .enumerate()
             .max_by(|a, b| a.1.total_cmp(b.1))?;
         if worst_err <= options.max_reprojection_px {
-            return accept(&views, &p, options).then(|| [p.x, p.y, p.z]);
+            let sigma_m = information
+                .try_inverse()
+                .map(|c| {
+                    c.symmetric_eigenvalues().max().max(0.0).sqrt() * options.keypoint_sigma_px
+                })
+                .unwrap_or(f64::INFINITY);
+            return (sigma_m <= options.max_sigma_m && accept(&views, &p, options))
+                .then(|| [p.x, p.y, p.z]);
         }
         views.swap_remove(worst);
     }
@@ -127,9 +148,12 @@ fn reprojection_error(view: &View, p: &Point3<f64>) -> Option<f64> {
 
 /// Gauss-Newton on the summed squared reprojection errors (a 3x3 system a step), from the
 /// rays' meeting point, which weighs far views' angular error by distance instead of pixels.
-fn refine(views: &[View], mut p: Point3<f64>) -> Option<Point3<f64>> {
+/// Returns the point and `J^T J` there (pixels² per metre²: its inverse times the keypoints'
+/// variance is the point's covariance).
+fn refine(views: &[View], mut p: Point3<f64>) -> Option<(Point3<f64>, Matrix3<f64>)> {
+    let mut h = Matrix3::zeros();
     for _ in 0..5 {
-        let mut h = Matrix3::zeros();
+        h = Matrix3::zeros();
         let mut g = Vector3::zeros();
         for v in views {
             let (q, uv) = project(v, &p)?;
@@ -159,7 +183,7 @@ fn refine(views: &[View], mut p: Point3<f64>) -> Option<Point3<f64>> {
             break;
         }
     }
-    p.coords.iter().all(|v| v.is_finite()).then_some(p)
+    p.coords.iter().all(|v| v.is_finite()).then_some((p, h))
 }
 
 /// Depth in range in every view, and two rays at least `min_angle_deg` apart.

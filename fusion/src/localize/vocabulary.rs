@@ -41,7 +41,11 @@ pub struct VocabularyOptions {
 impl Default for VocabularyOptions {
     fn default() -> Self {
         VocabularyOptions {
-            words: 64,
+            // Measured on 40 phone queries of the thesis-size run (1,820 indexed images):
+            // 64 words localize 22 (the right place rarely topped the shortlist), 128 words
+            // 24, 256 words 29; on a 30 s run (155 images) 27, 29, 30. The VLAD file grows
+            // with the words: 131 KB per image at 256.
+            words: 256,
             max_training: 60_000,
             iterations: 15,
         }
