@@ -22,7 +22,8 @@
 //!   - `keypoints` (total), `points` (total with a 3D point), `vocabulary_words`, `vlad_len`.
 //! - `keypoints.bin`: one [`KeypointRecord`] (28 bytes: `x y size angle` as f32, pixels and
 //!   degrees of the rectified database image, then the keypoint's 3D point in E as three f32,
-//!   metres, NaN when the LIDAR map gave it none) per keypoint, image after image.
+//!   metres: the LIDAR map's, or triangulated from a track across neighbouring database
+//!   images ([`super::tracks`]); NaN when neither gave one) per keypoint, image after image.
 //! - `descriptors.bin`: 128 bytes per keypoint in the same order: RootSIFT at the byte scale
 //!   of [`super::features`].
 //! - `vocabulary.bin`: `vocabulary_words x 128` f32, the visual words

@@ -166,7 +166,7 @@ pub fn run(args: ExportArgs) -> anyhow::Result<ExitCode> {
             match &index {
                 Some(_) => println!(
                     "2D-3D tracks: {} of {} images (the localization index's) list their \
-                     keypoints with a LIDAR point",
+                     keypoints with a 3D point (LIDAR or triangulated)",
                     s.images_with_points, s.images
                 ),
                 None => println!(
