@@ -42,6 +42,11 @@ pub mod world;
 pub mod world_file;
 
 pub use lidar::{LidarSimConfig, LidarSimulator};
+
+/// A fingerprint of this build's simulator sources and data (`src/`, `data/`: the world file,
+/// the renderer, the LIDAR model), 16 hex digits: two builds with the same fingerprint
+/// simulate the same run from the same settings, whatever their version numbers.
+pub const SOURCE_HASH: &str = env!("SIM_SOURCE_HASH");
 pub use raycast::{Hit, RayCaster, Surface};
 pub use run::{write_run, HostTimeline, RunSummary, SimError, SimRunConfig};
 pub use trajectory::{PlatformState, Trajectory, TrajectoryConfig, TrajectoryError};

@@ -157,6 +157,9 @@ pub fn run(mut args: DemoArgs) -> anyhow::Result<ExitCode> {
     let stamp = serde_json::json!({
         "loops": args.loops, "seconds": args.seconds, "resolution": format!("{w}x{h}"),
         "seed": args.seed, "version": env!("CARGO_PKG_VERSION"),
+        // The simulator's own sources: a new world or renderer is a new run even at the same
+        // version (a cache from before the building got its signs and posters was reused).
+        "simulator": sim::SOURCE_HASH,
     })
     .to_string();
     let stamp_path = out.join("sim.stamp");
