@@ -59,6 +59,16 @@ impl Intrinsics {
         }
     }
 
+    /// Whether these describe a camera anything can image through: finite values, positive
+    /// focal lengths and a non-empty size.
+    pub fn is_usable(&self) -> bool {
+        let finite = [self.fx, self.fy, self.cx, self.cy]
+            .iter()
+            .chain(&self.distortion)
+            .all(|v| v.is_finite());
+        finite && self.fx > 0.0 && self.fy > 0.0 && self.width > 0 && self.height > 0
+    }
+
     /// The camera matrix K, row-major.
     pub fn camera_matrix(&self) -> [[f64; 3]; 3] {
         [

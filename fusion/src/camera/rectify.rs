@@ -21,11 +21,7 @@ pub use hal::intrinsics::Intrinsics;
 /// Whether the intrinsics describe a usable camera (finite, positive focal lengths and size).
 fn check(intrinsics: &Intrinsics) -> Result<(), DecodeError> {
     let i = intrinsics;
-    let finite = [i.fx, i.fy, i.cx, i.cy]
-        .iter()
-        .chain(&i.distortion)
-        .all(|v| v.is_finite());
-    if !finite || i.fx <= 0.0 || i.fy <= 0.0 || i.width == 0 || i.height == 0 {
+    if !i.is_usable() {
         return Err(DecodeError::Params(format!(
             "intrinsics are not usable: {i:?}"
         )));

@@ -366,6 +366,35 @@ impl Problem {
         cov.symmetric_eigenvalues().min().max(0.0).sqrt()
     }
 
+    /// `subset`'s points and undistorted pixels, and the camera matrix, as OpenCV's PnP
+    /// solvers take them (no distortion: the pixels are undistorted).
+    fn pnp_inputs(
+        &self,
+        subset: &[usize],
+    ) -> Result<(Vector<Point3d>, Vector<Point2d>, Mat), PoseRejection> {
+        let object = subset
+            .iter()
+            .map(|&i| {
+                let p = self.points[i];
+                Point3d::new(p[0], p[1], p[2])
+            })
+            .collect();
+        let image = subset
+            .iter()
+            .map(|&i| Point2d::new(self.undistorted[i][0], self.undistorted[i][1]))
+            .collect();
+        let k = Mat::from_slice_2d(&self.lens.camera_matrix()).cv("Mat::from_slice_2d(K)")?;
+        Ok((object, image, k))
+    }
+
+    /// The distinct sources (database images, markers) of `subset`, sorted.
+    fn sources(&self, subset: &[usize]) -> Vec<u64> {
+        let mut sources: Vec<u64> = subset.iter().map(|&i| self.groups[i]).collect();
+        sources.sort_unstable();
+        sources.dedup();
+        sources
+    }
+
     /// Indices of `candidates` whose reprojection error at `pose` is below `threshold_px`.
     fn inliers_of(
         &self,
@@ -442,9 +471,7 @@ pub fn estimate_absolute_pose(
         });
     }
 
-    let mut sources: Vec<u64> = inliers.iter().map(|&i| problem.groups[i]).collect();
-    sources.sort_unstable();
-    sources.dedup();
+    let sources = problem.sources(&inliers);
     if sources.len() < options.min_sources {
         return Err(PoseRejection::FewSources {
             inliers: inliers.len(),
@@ -468,7 +495,13 @@ pub fn estimate_absolute_pose(
     else {
         return Err(uncertain(f64::INFINITY, f64::INFINITY));
     };
-    let covariance = match group_jackknife(&problem, &refined.e_from_camera, &inliers, threshold) {
+    let covariance = match group_jackknife(
+        &problem,
+        &refined.e_from_camera,
+        &inliers,
+        &sources,
+        threshold,
+    ) {
         Some(spread) => scaled_to_spread(&analytic, &spread),
         None => analytic,
     };
@@ -504,11 +537,7 @@ pub fn estimate_absolute_pose(
 }
 
 fn check_inputs(camera: &Intrinsics, options: &PoseOptions) -> Result<(), PoseRejection> {
-    let finite = [camera.fx, camera.fy, camera.cx, camera.cy]
-        .iter()
-        .chain(&camera.distortion)
-        .all(|v| v.is_finite());
-    if !finite || camera.fx <= 0.0 || camera.fy <= 0.0 || camera.width == 0 || camera.height == 0 {
+    if !camera.is_usable() {
         return Err(PoseRejection::InvalidInput(format!(
             "camera intrinsics are not usable (fx {} fy {} cx {} cy {} size {}x{} distortion \
              {:?})",
@@ -556,18 +585,16 @@ fn group_jackknife(
     problem: &Problem,
     pose: &Isometry3<f64>,
     inliers: &[usize],
+    groups: &[u64],
     threshold_px: f64,
 ) -> Option<Matrix6<f64>> {
-    let mut groups: Vec<u64> = inliers.iter().map(|&i| problem.groups[i]).collect();
-    groups.sort_unstable();
-    groups.dedup();
     if groups.len() < JACKKNIFE_MIN_GROUPS {
         return None;
     }
     let huber_px = threshold_px * HUBER_FRACTION_OF_THRESHOLD;
     let rotation = pose.rotation.to_rotation_matrix();
     let mut deltas = Vec::with_capacity(groups.len());
-    for g in &groups {
+    for g in groups {
         let rest: Vec<usize> = inliers
             .iter()
             .copied()
@@ -742,24 +769,7 @@ fn planar_rival(
     if !is_planar(problem, inliers) {
         return Ok(None);
     }
-    let object: Vector<Point3d> = inliers
-        .iter()
-        .map(|&i| {
-            let p = problem.points[i];
-            Point3d::new(p[0], p[1], p[2])
-        })
-        .collect();
-    let image: Vector<Point2d> = inliers
-        .iter()
-        .map(|&i| Point2d::new(problem.undistorted[i][0], problem.undistorted[i][1]))
-        .collect();
-    let lens = &problem.lens;
-    let k = Mat::from_slice_2d(&[
-        [lens.fx, 0.0, lens.cx],
-        [0.0, lens.fy, lens.cy],
-        [0.0, 0.0, 1.0],
-    ])
-    .cv("Mat::from_slice_2d(K)")?;
+    let (object, image, k) = problem.pnp_inputs(inliers)?;
     let mut rvecs = Vector::<Mat>::new();
     let mut tvecs = Vector::<Mat>::new();
     let mut errors = Mat::default();
@@ -854,24 +864,7 @@ fn ransac(
     threshold_px: f64,
     min_ratio: f64,
 ) -> Result<Option<Isometry3<f64>>, PoseRejection> {
-    let object: Vector<Point3d> = subset
-        .iter()
-        .map(|&i| {
-            let p = problem.points[i];
-            Point3d::new(p[0], p[1], p[2])
-        })
-        .collect();
-    let image: Vector<Point2d> = subset
-        .iter()
-        .map(|&i| Point2d::new(problem.undistorted[i][0], problem.undistorted[i][1]))
-        .collect();
-    let lens = &problem.lens;
-    let mut k = Mat::from_slice_2d(&[
-        [lens.fx, 0.0, lens.cx],
-        [0.0, lens.fy, lens.cy],
-        [0.0, 0.0, 1.0],
-    ])
-    .cv("Mat::from_slice_2d(K)")?;
+    let (object, image, mut k) = problem.pnp_inputs(subset)?;
     let no_distortion = Mat::default();
     let mut rvec = Mat::default();
     let mut tvec = Mat::default();

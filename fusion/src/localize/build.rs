@@ -321,7 +321,7 @@ pub fn build_index(
         .filter_map(|(i, e)| e.map(|e| (i, e)))
         .collect();
     let failed_images = selected.len() - kept.len();
-    let points = parallel_map(&kept, workers, progress, "points", |(i, e)| {
+    let mut points = parallel_map(&kept, workers, progress, "points", |(i, e)| {
         let geometry = ImageGeometry {
             e_from_camera: selected[*i].tagged.pose.environment_from_sensor,
             camera_matrix: e.camera_matrix,
@@ -332,7 +332,6 @@ pub fn build_index(
     });
     // Stage 3b: tracks across neighbouring images give the keypoints the map missed a
     // triangulated point.
-    let mut points = points;
     let track_images: Vec<TrackImage> = kept
         .iter()
         .map(|(i, e)| TrackImage {

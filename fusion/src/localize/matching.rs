@@ -4,13 +4,14 @@
 //!
 //! Per candidate, every query descriptor is compared with every candidate descriptor
 //! ([`super::nearest`]: Lowe's ratio test and the mutual check over one matrix product), and
-//! the kept matches are verified geometrically: an essential matrix by RANSAC
-//! (OpenCV) on the query's undistorted rays and the candidate's pinhole rays, since both
-//! cameras are calibrated. A verified query keypoint becomes a correspondence with the LIDAR
-//! point of its closest descriptor match that has one; without one, with the point its
-//! matches in two or more candidates triangulate to from the geo-tagged poses
-//! ([`super::triangulation`]). The query's geometry uses undistorted rays; each correspondence carries
-//! the query keypoint's pixel as detected (distorted), which is what the pose stage expects.
+//! the kept matches are verified geometrically: an essential matrix by OpenCV's USAC on the
+//! query's undistorted rays and the candidate's pinhole rays, since both cameras are
+//! calibrated. A verified query keypoint becomes a correspondence with the index's point (the
+//! LIDAR map's or a track's) of its closest descriptor match that has one; without one, with
+//! the point its matches in two or more candidates triangulate to from the geo-tagged poses
+//! ([`super::triangulation`]). The query's geometry uses undistorted rays; each
+//! correspondence carries the query keypoint's pixel as detected (distorted), which is what
+//! the pose stage expects.
 
 use std::collections::HashMap;
 use std::time::Instant;
@@ -24,7 +25,7 @@ use super::absolute_pose::{Correspondence, CorrespondenceOrigin};
 use super::features::{cv, FeatureExtractor, Features, SiftOptions, DESCRIPTOR_LEN};
 use super::index::LocalizationIndex;
 use super::marker_corners::undistort;
-use super::nearest::{ratio_matches, DescriptorSet};
+use super::nearest::{ratio_matches, DescriptorMatch, DescriptorSet};
 use super::retrieval::retrieve;
 use super::triangulation::{triangulate, TriangulationOptions, View};
 use super::LocalizeError;
@@ -126,7 +127,7 @@ pub struct QueryMatches {
     /// The merged correspondences (one per query keypoint, then four per marker).
     pub correspondences: Vec<Correspondence>,
     /// Of the feature correspondences, those whose point was triangulated from the
-    /// database images' rays (no LIDAR point).
+    /// database images' rays (the index had no point for any of its matches).
     pub triangulated: usize,
     /// Markers of the index detected in the query.
     pub markers: Vec<u32>,
@@ -179,14 +180,6 @@ struct Observation {
     image: u32,
     /// The keypoint within it.
     keypoint: usize,
-}
-
-/// A verified match: query keypoint, database keypoint, squared descriptor distance.
-#[derive(Debug, Clone, Copy)]
-struct Match {
-    query: usize,
-    database: usize,
-    distance2: f32,
 }
 
 impl<'a> QueryMatcher<'a> {
@@ -298,14 +291,10 @@ impl<'a> QueryMatcher<'a> {
                     &mut self.dots,
                 );
                 report.matches = matches.len();
-                let matches: Vec<Match> = matches
+                // `a` is the query's keypoint, `b` the candidate's.
+                let matches: Vec<DescriptorMatch> = matches
                     .into_iter()
                     .filter(|m| rays[m.a].is_some())
-                    .map(|m| Match {
-                        query: m.a,
-                        database: m.b,
-                        distance2: m.distance2,
-                    })
                     .collect();
                 if matches.len() >= self.options.min_matches.max(5) {
                     let keypoints = self.index.keypoints(image);
@@ -313,13 +302,13 @@ impl<'a> QueryMatcher<'a> {
                     report.verified = verified.len();
                     if verified.len() >= self.options.min_verified {
                         for mt in verified {
-                            if keypoints[mt.database].point_e().is_some() {
+                            if keypoints[mt.b].point_e().is_some() {
                                 report.with_points += 1;
                             }
-                            observed.entry(mt.query).or_default().push(Observation {
+                            observed.entry(mt.a).or_default().push(Observation {
                                 distance2: mt.distance2,
                                 image: r.image,
-                                keypoint: mt.database,
+                                keypoint: mt.b,
                             });
                         }
                     }
@@ -333,7 +322,7 @@ impl<'a> QueryMatcher<'a> {
             seen.sort_by(|a, b| a.distance2.total_cmp(&b.distance2));
             let kp = &features.keypoints[q];
             let pixel = [f64::from(kp.x), f64::from(kp.y)];
-            // A LIDAR point of the closest descriptor match that has one; else the rays of
+            // The index's point of the closest descriptor match that has one; else the rays of
             // every database image the keypoint was verified in.
             let lidar = seen.iter().find_map(|o| {
                 let point_e = self.index.keypoints(o.image as usize)[o.keypoint].point_e()?;
@@ -356,7 +345,7 @@ impl<'a> QueryMatcher<'a> {
     }
 
     /// The correspondence of a query keypoint at `pixel` whose database matches `seen`
-    /// (closest descriptor first, none with a LIDAR point) triangulate from two or more
+    /// (closest descriptor first, none with a point in the index) triangulate from two or more
     /// images.
     fn triangulated(&self, pixel: [f64; 2], seen: &[Observation]) -> Option<Correspondence> {
         let mut views: Vec<View> = Vec::with_capacity(seen.len());
@@ -370,14 +359,11 @@ impl<'a> QueryMatcher<'a> {
             }
             let info = &self.index.images()[image as usize];
             let k = &self.index.keypoints(image as usize)[keypoint];
-            views.push(View {
-                e_from_camera: info.pose.isometry(),
-                fx: info.fx,
-                fy: info.fy,
-                cx: info.cx,
-                cy: info.cy,
-                pixel: [f64::from(k.x), f64::from(k.y)],
-            });
+            views.push(View::new(
+                info.pose.isometry(),
+                &info.camera_matrix(),
+                [f64::from(k.x), f64::from(k.y)],
+            ));
         }
         let point_e = triangulate(&views, &self.options.triangulation)?;
         Some(Correspondence {
@@ -393,22 +379,22 @@ impl<'a> QueryMatcher<'a> {
     /// candidate's.
     fn verify(
         &self,
-        matches: &[Match],
+        matches: &[DescriptorMatch],
         rays: &[Option<Vector3<f64>>],
         keypoints: &[super::index::KeypointRecord],
         image: &super::index::IndexedImage,
-    ) -> Result<Vec<Match>, LocalizeError> {
+    ) -> Result<Vec<DescriptorMatch>, LocalizeError> {
         let q: Vector<Point2d> = matches
             .iter()
             .map(|m| {
-                let r = rays[m.query].unwrap_or_default();
+                let r = rays[m.a].unwrap_or_default();
                 Point2d::new(r.x, r.y)
             })
             .collect();
         let d: Vector<Point2d> = matches
             .iter()
             .map(|m| {
-                let k = &keypoints[m.database];
+                let k = &keypoints[m.b];
                 Point2d::new(
                     (f64::from(k.x) - image.cx) / image.fx,
                     (f64::from(k.y) - image.cy) / image.fy,

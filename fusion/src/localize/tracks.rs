@@ -226,18 +226,12 @@ pub fn triangulate_tracks(
             .iter()
             .map(|&(_, im, k)| {
                 let image = &images[im];
-                let km = image.camera_matrix;
-                View {
-                    e_from_camera: image.e_from_camera,
-                    fx: km[0][0],
-                    fy: km[1][1],
-                    cx: km[0][2],
-                    cy: km[1][2],
-                    pixel: [
-                        f64::from(image.keypoints[k].x),
-                        f64::from(image.keypoints[k].y),
-                    ],
-                }
+                let kp = &image.keypoints[k];
+                View::new(
+                    image.e_from_camera,
+                    &image.camera_matrix,
+                    [f64::from(kp.x), f64::from(kp.y)],
+                )
             })
             .collect();
         let Some(point) = triangulate(&views, &options.triangulation) else {

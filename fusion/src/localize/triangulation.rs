@@ -38,6 +38,20 @@ pub struct View {
     pub pixel: [f64; 2],
 }
 
+impl View {
+    /// The observation at `pixel` of the image at `e_from_camera` with camera matrix `k`.
+    pub fn new(e_from_camera: Isometry3<f64>, k: &[[f64; 3]; 3], pixel: [f64; 2]) -> View {
+        View {
+            e_from_camera,
+            fx: k[0][0],
+            fy: k[1][1],
+            cx: k[0][2],
+            cy: k[1][2],
+            pixel,
+        }
+    }
+}
+
 /// When a triangulated point is trusted.
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub struct TriangulationOptions {

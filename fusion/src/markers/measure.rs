@@ -144,12 +144,7 @@ fn pnp_position(
     let image: Vector<Point2d> =
         Vector::from_iter(marker.corners.iter().map(|c| Point2d::new(c[0], c[1])));
     let lens = &sensor.lens;
-    let k = Mat::from_slice_2d(&[
-        [lens.fx, 0.0, lens.cx],
-        [0.0, lens.fy, lens.cy],
-        [0.0, 0.0, 1.0],
-    ])
-    .cv("Mat::from_slice_2d(K)")?;
+    let k = Mat::from_slice_2d(&lens.camera_matrix()).cv("Mat::from_slice_2d(K)")?;
     let dist = Mat::from_slice(&lens.distortion).cv("Mat::from_slice(distortion)")?;
     let mut rvecs: Vector<Mat> = Vector::new();
     let mut tvecs: Vector<Mat> = Vector::new();
