@@ -372,6 +372,22 @@ impl SensorConfig {
         [self.x_m, self.y_m, self.z_m]
     }
 
+    /// Sets the pose from `R_P_S` (row-major) and `t_P_S`: the inverse of [`Self::r_p_s`]
+    /// and [`Self::t_p_s`] (roll, pitch, yaw from `R_P_S R_P_N^T = Rz Ry Rx`).
+    pub fn set_pose(&mut self, r_p_s: &[[f64; 3]; 3], t_p_s: [f64; 3]) {
+        // R_P_N is a permutation with signs: its transpose is its inverse.
+        let mut m = [[0.0; 3]; 3];
+        for (i, row) in m.iter_mut().enumerate() {
+            for (j, v) in row.iter_mut().enumerate() {
+                *v = (0..3).map(|k| r_p_s[i][k] * R_P_N[j][k]).sum();
+            }
+        }
+        self.yaw_deg = m[1][0].atan2(m[0][0]).to_degrees();
+        self.pitch_deg = (-m[2][0]).clamp(-1.0, 1.0).asin().to_degrees();
+        self.roll_deg = m[2][1].atan2(m[2][2]).to_degrees();
+        [self.x_m, self.y_m, self.z_m] = t_p_s;
+    }
+
     /// The viewing direction (sensor +z) in the platform frame: column 2 of `R_P_S`.
     pub fn optical_axis_p(&self) -> [f64; 3] {
         let r = self.r_p_s();

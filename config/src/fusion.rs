@@ -2,6 +2,7 @@
 
 use serde::{Deserialize, Serialize};
 
+use crate::camera::SensorId;
 use crate::checks::Checks;
 
 /// `[fusion]`: parameters of the scan registration (KISS-ICP style) and of the smoother.
@@ -35,6 +36,17 @@ pub struct FusionConfig {
     /// Height of the platform origin (the LIDAR centre) above the floor, metres: the z of
     /// every geo-tag (the smoother is planar).
     pub platform_height_m: f64,
+    /// The camera's fixed delay from exposure to host arrival beyond the frame's bus
+    /// transfer, seconds: what fusion stamps frames with until the run has measured it (a
+    /// prior, not a fact: the end of the run replaces it with its own estimate when
+    /// `self_calibrate` is on and the run turned enough to show it).
+    pub camera_delay_s: f64,
+    /// At the end of the run, measure the camera's delay (image rotation of
+    /// `ceiling_sensor` against the LIDAR's yaw) and the head's planar mount (marker
+    /// keyframes against the trajectory and the survey), and re-solve and re-tag with them.
+    pub self_calibrate: bool,
+    /// The sensor looking at the ceiling, whose image rotation is the cart's yaw.
+    pub ceiling_sensor: SensorId,
 }
 
 impl Default for FusionConfig {
@@ -56,12 +68,16 @@ impl Default for FusionConfig {
             smoother_relinearize_skip: 1,
             batch_after_run: true,
             platform_height_m: 0.934,
+            camera_delay_s: 0.0,
+            self_calibrate: true,
+            ceiling_sensor: SensorId::S5,
         }
     }
 }
 
 impl FusionConfig {
     pub(crate) fn check(&self, c: &mut Checks) {
+        c.range("fusion.camera_delay_s", self.camera_delay_s, -1.0, 1.0);
         c.range(
             "fusion.platform_height_m",
             self.platform_height_m,

@@ -455,6 +455,23 @@ pub(crate) fn default_toml() -> String {
         &f.platform_height_m,
         "Height of the LIDAR centre above the floor (the z of every geo-tag), metres, 0..=10.",
     );
+    t.key(
+        "camera_delay_s",
+        &f.camera_delay_s,
+        "Camera exposure-to-host-arrival delay beyond the bus transfer, seconds, -1..=1: the \
+         prior frames are stamped with until the run measures it.",
+    );
+    t.key(
+        "self_calibrate",
+        &f.self_calibrate,
+        "At the end of the run, measure the camera delay and the head's planar mount and \
+         re-tag with them: true | false.",
+    );
+    t.key(
+        "ceiling_sensor",
+        &f.ceiling_sensor,
+        "The sensor looking at the ceiling (its image rotation is the cart's yaw): s0..s5.",
+    );
 
     let rec = &d.recording;
     t.table("recording", "Raw recording of every packet and frame.");

@@ -978,3 +978,27 @@ fn camera_sim_resolution() {
     let e = one_error("[camera]\nsim_height = 0\n");
     assert!(e.contains("camera.sim_height = 0"), "{e}");
 }
+
+#[test]
+fn a_sensor_pose_set_from_its_matrices_reads_back() {
+    use crate::camera::{SensorConfig, SensorId};
+    for id in SensorId::ALL {
+        let mut s = SensorConfig::default_for(id);
+        s.roll_deg = 1.5;
+        s.pitch_deg -= 2.0;
+        s.yaw_deg += 0.7;
+        let (r, t) = (s.r_p_s(), s.t_p_s());
+        let mut back = SensorConfig::default_for(SensorId::S0);
+        back.set_pose(&r, t);
+        let r2 = back.r_p_s();
+        for i in 0..3 {
+            for j in 0..3 {
+                assert!(
+                    (r[i][j] - r2[i][j]).abs() < 1e-12,
+                    "{id:?}: {r:?} vs {r2:?}"
+                );
+            }
+        }
+        assert_eq!(back.t_p_s(), t);
+    }
+}

@@ -8,4 +8,5 @@ pub mod fuse;
 pub mod localize;
 pub mod markers;
 pub mod odometry;
+pub mod selfcal;
 pub mod smoother;

@@ -36,6 +36,16 @@ pub const fn bgr_conversion_code(pattern: BayerPattern) -> i32 {
     }
 }
 
+/// The `cvtColor` code that turns a mosaic with `pattern` into a grey image.
+pub const fn gray_conversion_code(pattern: BayerPattern) -> i32 {
+    match pattern {
+        BayerPattern::Rggb => imgproc::COLOR_BayerRGGB2GRAY,
+        BayerPattern::Grbg => imgproc::COLOR_BayerGRBG2GRAY,
+        BayerPattern::Gbrg => imgproc::COLOR_BayerGBRG2GRAY,
+        BayerPattern::Bggr => imgproc::COLOR_BayerBGGR2GRAY,
+    }
+}
+
 /// The mosaic cell (row, column) within each 2x2 block that libdc1394 plane `k` fills.
 pub const fn plane_cell(k: usize) -> (usize, usize) {
     (k / 2, k % 2)

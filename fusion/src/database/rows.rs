@@ -111,13 +111,16 @@ impl SensorRow {
 
 /// `T_P_S` of a configured sensor as an isometry (`R_P_S` and `t_P_S` of `config::camera`).
 pub fn platform_from_sensor(config: &SensorConfig) -> Isometry3<f64> {
-    let r = config.r_p_s();
+    isometry(&config.r_p_s(), config.t_p_s())
+}
+
+/// `T_P_S` from a rotation platform-from-sensor (row-major) and the optical centre in P.
+pub fn isometry(r: &[[f64; 3]; 3], t: [f64; 3]) -> Isometry3<f64> {
     let m = Matrix3::new(
         r[0][0], r[0][1], r[0][2], r[1][0], r[1][1], r[1][2], r[2][0], r[2][1], r[2][2],
     );
     // r_p_s is a product of exact rotations; from_matrix re-orthonormalises rounding only.
     let rotation = UnitQuaternion::from_rotation_matrix(&Rotation3::from_matrix(&m));
-    let t = config.t_p_s();
     Isometry3::from_parts(Translation3::new(t[0], t[1], t[2]), rotation)
 }
 

@@ -177,6 +177,24 @@ impl Database {
             .map_err(DatabaseError::sql("sensors", "insert"))
     }
 
+    /// Replaces sensor `sensor`'s extrinsic (the end-of-run self-calibration measured the
+    /// head's mount: the final geo-tags were composed with this one).
+    pub fn update_sensor_extrinsic(
+        &mut self,
+        sensor: u8,
+        platform_from_sensor: &Isometry3<f64>,
+    ) -> Result<(), DatabaseError> {
+        let [x, y, z, qx, qy, qz, qw] = pose_parts(platform_from_sensor);
+        self.conn
+            .prepare_cached(
+                "UPDATE sensors SET x = ?2, y = ?3, z = ?4, qx = ?5, qy = ?6, qz = ?7, qw = ?8
+                 WHERE sensor = ?1",
+            )
+            .and_then(|mut s| s.execute(params![sensor, x, y, z, qx, qy, qz, qw]))
+            .map(drop)
+            .map_err(DatabaseError::sql("sensors", "update"))
+    }
+
     /// Adds a batch of sensor images, in one transaction.
     pub fn insert_frames(&mut self, rows: &[FrameRow]) -> Result<(), DatabaseError> {
         let tx = self.begin("frames")?;

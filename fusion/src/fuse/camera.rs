@@ -58,6 +58,9 @@ pub struct CameraFront {
     measure: MeasureConfig,
     selector: KeyframeSelector<Sighting>,
     image: Mat,
+    /// Every measured sighting since the last [`CameraFront::take_sightings`] (the
+    /// self-calibration fits the head's mount to all of them, not only the keyframes).
+    sightings: Vec<crate::selfcal::MarkerSighting>,
     /// Counters.
     pub stats: CameraFrontStats,
 }
@@ -79,6 +82,7 @@ impl CameraFront {
             measure,
             selector: KeyframeSelector::new(threshold_px),
             image: Mat::default(),
+            sightings: Vec::new(),
             stats: CameraFrontStats::default(),
         })
     }
@@ -117,6 +121,27 @@ impl CameraFront {
         out
     }
 
+    /// Sensor `sensor`'s Bayer mosaic of a frame (for the self-calibration's ceiling tracker,
+    /// which shares this decoder's buffers).
+    pub fn mosaic(
+        &mut self,
+        bytes: &[u8],
+        mode: Mode,
+        sensor: usize,
+    ) -> Result<&Mat, CameraFrontError> {
+        Ok(self.decoder.mosaic(bytes, mode, sensor)?)
+    }
+
+    /// OpenCV's conversion code from this head's mosaic to grey.
+    pub fn bayer_to_gray(&self) -> i32 {
+        crate::camera::decode::gray_conversion_code(self.decoder.params().bayer)
+    }
+
+    /// The sightings measured since the last call.
+    pub fn take_sightings(&mut self) -> Vec<crate::selfcal::MarkerSighting> {
+        std::mem::take(&mut self.sightings)
+    }
+
     /// Closes every open run (end of the stream).
     pub fn finish(&mut self) -> Vec<Keyframe<Sighting>> {
         self.selector.finish()
@@ -141,11 +166,21 @@ impl CameraFront {
         for d in &found {
             self.stats.detections += 1;
             match measure(d, model, &self.measure)? {
-                Some(measurement) => out.push(Sighting {
-                    frame_id,
-                    t_us,
-                    measurement,
-                }),
+                Some(measurement) => {
+                    self.sightings.push(crate::selfcal::MarkerSighting {
+                        frame_id,
+                        sensor,
+                        corners: measurement.corners,
+                        marker: measurement.id,
+                        bearing_rad: measurement.bearing_rad,
+                        range_m: measurement.range_m,
+                    });
+                    out.push(Sighting {
+                        frame_id,
+                        t_us,
+                        measurement,
+                    })
+                }
                 None => self.stats.unmeasured += 1,
             }
         }

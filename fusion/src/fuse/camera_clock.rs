@@ -47,8 +47,9 @@ impl CameraClock {
         self.tracker.flush();
     }
 
-    /// The undelayed host arrival time (ns) of a frame with unwrapped cycle time `x`, by the
-    /// model as last fitted.
+    /// The undelayed host time (ns) of a frame with unwrapped cycle time `x`, by the model as
+    /// last fitted: of whatever host time it was fed (fusion feeds the arrival less the
+    /// frame's bus transfer, `FusionRun::frame`).
     pub fn arrival_ns(&self, x: f64) -> Option<u64> {
         self.tracker.model().host_ns(x).filter(|&ns| ns > 0)
     }

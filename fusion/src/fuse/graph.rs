@@ -17,7 +17,7 @@ use nalgebra::{DMatrix, Matrix3, Vector3};
 
 use crate::odometry::PlanarMotion;
 use crate::smoother::batch::{levenberg_marquardt, LmParams, SolveError};
-use crate::smoother::factor::{Factor, FactorError, Key, Value, Values};
+use crate::smoother::factor::{Factor, FactorError, Key, Measurement, Value, Values};
 use crate::smoother::graph::FactorGraph;
 use crate::smoother::isam::{Isam, IsamParams};
 use crate::smoother::noise::{NoiseError, NoiseModel, Robust};
@@ -111,6 +111,12 @@ pub struct RunGraph {
     landmarks: BTreeMap<u32, bool>,
     pending: Vec<KeyframeFactor>,
     final_values: Option<Values>,
+    /// The factors of the final solve when they are not the smoother's (the end-of-run
+    /// self-calibration rebuilt the marker factors).
+    final_factors: Option<Vec<Factor>>,
+    /// Every keyframe the graph holds a factor for, as it came (the self-calibration
+    /// re-derives their factors with the measured delay and head mount).
+    added: Vec<KeyframeFactor>,
     /// Keyframes dropped because their marker is unknown and ignored.
     pub unknown_ignored: u64,
 }
@@ -126,6 +132,8 @@ impl RunGraph {
             landmarks: BTreeMap::new(),
             pending: Vec::new(),
             final_values: None,
+            final_factors: None,
+            added: Vec::new(),
             unknown_ignored: 0,
         }
     }
@@ -262,25 +270,9 @@ impl RunGraph {
             self.unknown_ignored += 1;
             return Ok(KeyframeOutcome::UnknownIgnored);
         }
-        let (id, delta) = self.nearest_pose(k.t_us);
-        // The measured point in the frame of the pose at t_us, then in pose `id`'s frame.
-        let p = Point2::new(
-            k.range_m * k.bearing_rad.cos(),
-            k.range_m * k.bearing_rad.sin(),
-        );
-        let q = delta.transform_from(&p);
-        let (bearing, range) = (q.y.atan2(q.x), q.norm());
-        let mut noise = NoiseModel::from_sigmas(&[k.sigma_bearing_rad, k.sigma_range_m])?;
-        if let Some(r) = self.config.robust {
-            noise = noise.with_robust(r);
-        }
-        let mut factors = vec![Factor::bearing_range(
-            id,
-            u64::from(k.marker),
-            bearing,
-            range,
-            noise,
-        )?];
+        let (id, q, factor) = self.keyframe_factor(k)?;
+        let mut factors = vec![factor];
+        self.added.push(*k);
         let mut values = Values::new();
         if !self.landmarks.contains_key(&k.marker) {
             let initial = match surveyed {
@@ -307,6 +299,84 @@ impl RunGraph {
             last.covariance = cov;
         }
         Ok(KeyframeOutcome::Added { pose: id })
+    }
+
+    /// A keyframe's bearing-range factor on the pose nearest its time: the pose, the measured
+    /// point in that pose's frame, the factor.
+    fn keyframe_factor(&self, k: &KeyframeFactor) -> Result<(u64, Point2, Factor), GraphError> {
+        let (id, delta) = self.nearest_pose(k.t_us);
+        // The measured point in the frame of the pose at t_us, then in pose `id`'s frame.
+        let p = Point2::new(
+            k.range_m * k.bearing_rad.cos(),
+            k.range_m * k.bearing_rad.sin(),
+        );
+        let q = delta.transform_from(&p);
+        let (bearing, range) = (q.y.atan2(q.x), q.norm());
+        let mut noise = NoiseModel::from_sigmas(&[k.sigma_bearing_rad, k.sigma_range_m])?;
+        if let Some(r) = self.config.robust {
+            noise = noise.with_robust(r);
+        }
+        let factor = Factor::bearing_range(id, u64::from(k.marker), bearing, range, noise)?;
+        Ok((id, q, factor))
+    }
+
+    /// Every keyframe the graph holds a factor for, as it was given.
+    pub fn added_keyframes(&self) -> &[KeyframeFactor] {
+        &self.added
+    }
+
+    /// The surveyed landmarks and their prior sigma, metres.
+    pub fn survey(&self) -> (&BTreeMap<u32, Point2>, f64) {
+        (&self.survey, self.config.landmark_prior_sigma_m)
+    }
+
+    /// Solves the whole graph again in batch with every marker factor rebuilt from
+    /// `keyframes` (the added keyframes with corrected times and measurements, same order),
+    /// from the current estimate. Returns (initial error, final error, iterations).
+    pub fn resolve_with_keyframes(
+        &mut self,
+        keyframes: &[KeyframeFactor],
+        params: &LmParams,
+    ) -> Result<(f64, f64, usize), GraphError> {
+        let mut factors: Vec<Factor> = self
+            .isam
+            .factors()
+            .iter()
+            .filter(|f| !matches!(f.measurement(), Measurement::BearingRange { .. }))
+            .cloned()
+            .collect();
+        for k in keyframes {
+            factors.push(self.keyframe_factor(k)?.2);
+        }
+        let graph = FactorGraph {
+            factors,
+            initial: self
+                .final_values
+                .clone()
+                .unwrap_or_else(|| self.isam.estimate()),
+        };
+        let out = self.solve_batch(&graph, params)?;
+        self.final_factors = Some(graph.factors);
+        Ok(out)
+    }
+
+    /// Batch Levenberg-Marquardt over `graph`, then every pose's marginal covariance at the
+    /// solution, which becomes the final estimate.
+    fn solve_batch(
+        &mut self,
+        graph: &FactorGraph,
+        params: &LmParams,
+    ) -> Result<(f64, f64, usize), GraphError> {
+        let report = levenberg_marquardt(graph, &graph.initial, params)?;
+        let mut marginals = crate::smoother::marginals::Marginals::new(graph, &report.values)?;
+        for (id, node) in self.poses.iter_mut().enumerate() {
+            if let Ok(m) = marginals.covariance(&Key::Pose(id as u64)) {
+                node.covariance = Matrix3::from_fn(|r, c| m[(r, c)]);
+            }
+        }
+        let out = (report.initial_error, report.final_error, report.iterations);
+        self.final_values = Some(report.values);
+        Ok(out)
     }
 
     /// The pose nearest `t_us` and the motion from it to `t_us` (constant velocity over the
@@ -440,23 +510,17 @@ impl RunGraph {
             self.add_keyframe_now(&k)?;
         }
         let graph = self.factor_graph();
-        let report = levenberg_marquardt(&graph, &graph.initial, params)?;
-        let mut marginals = crate::smoother::marginals::Marginals::new(&graph, &report.values)?;
-        for (id, node) in self.poses.iter_mut().enumerate() {
-            if let Ok(m) = marginals.covariance(&Key::Pose(id as u64)) {
-                node.covariance = Matrix3::from_fn(|r, c| m[(r, c)]);
-            }
-        }
-        let out = (report.initial_error, report.final_error, report.iterations);
-        self.final_values = Some(report.values);
-        Ok(out)
+        self.solve_batch(&graph, params)
     }
 
     /// The whole graph with the current estimate as its values (what the run's graph file
     /// holds).
     pub fn factor_graph(&self) -> FactorGraph {
         FactorGraph {
-            factors: self.isam.factors().to_vec(),
+            factors: self
+                .final_factors
+                .clone()
+                .unwrap_or_else(|| self.isam.factors().to_vec()),
             initial: self
                 .final_values
                 .clone()

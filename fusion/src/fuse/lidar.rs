@@ -43,6 +43,8 @@ pub struct LidarFront {
     pub skipped_scans: u64,
     /// Sensor time of the last packet decoded, unwrapped microseconds.
     pub last_packet_us: Option<f64>,
+    /// From a packet's first firing to its last, microseconds.
+    packet_span_us: f64,
 }
 
 impl LidarFront {
@@ -56,6 +58,12 @@ impl LidarFront {
             assembler: ScanAssembler::new(model, calibration, ScanConfig::default())?,
             odometry: Odometry::new(config),
             clock: LidarClock::new(model),
+            packet_span_us: model
+                .timing_table_s()
+                .iter()
+                .flatten()
+                .fold(0.0f64, |m, &t| m.max(f64::from(t)))
+                * 1e6,
             packets: 0,
             malformed: MalformedCounts::default(),
             skipped_scans: 0,
@@ -98,8 +106,14 @@ impl LidarFront {
 
     /// Host time `t_host_ns` on the LIDAR timeline, unwrapped sensor microseconds (`None`
     /// before the first packet).
+    ///
+    /// The clock is fitted to packets' stamps, which are their *first* firing's time, while
+    /// the host receives a packet only after its last firing: the packet's span (from the
+    /// model's firing table, 286 us for the HDL-64E S2) is added back, so that another
+    /// sensor's host stamp (a camera frame's) lands where it happened on the LIDAR's
+    /// timeline, short only by the network's own latency.
     pub fn sensor_us(&self, t_host_ns: u64) -> Option<f64> {
-        self.clock.sensor_us(t_host_ns)
+        Some(self.clock.sensor_us(t_host_ns)? + self.packet_span_us)
     }
 
     fn register(&mut self, scan: hal::velodyne::Scan) -> Option<ScanStep> {

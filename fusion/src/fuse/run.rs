@@ -25,13 +25,17 @@ use super::host_clock_steps::HostClockSteps;
 use super::lidar::LidarFront;
 use super::records::{FrameRecord, GapRecord, KeyframeRecord, NewRecords, PoseRecord, Tag, Taken};
 
-/// The Ladybug3's delay from exposure to host arrival: sensor readout plus the frame's bytes
-/// crossing the IEEE-1394b bus (S800 isochronous payload, ~80 MB/s). The same figures the
-/// simulator models (`sim::camera::clock`); on the cart the live dc1394 backend can
-/// measure it from the frame's cycle-time stamp against the host's cycle timer.
-pub const READOUT_S: f64 = 0.004;
-/// Bytes per second of the bus (see [`READOUT_S`]).
+/// Bytes per second the frame's bytes cross the IEEE-1394b bus at: S800's isochronous payload,
+/// ~80 MB/s, a figure of the bus standard. A frame reaches the host this long after its
+/// readout; what comes on top of it (readout, driver) is the camera's delay, which fusion
+/// does not assume: it starts from `[fusion] camera_delay_s` and measures it at the end of the
+/// run ([`crate::selfcal`]).
 pub const BUS_BYTES_PER_S: f64 = 80e6;
+
+/// How long `len` bytes take across the bus, nanoseconds.
+fn transfer_ns(len: usize) -> u64 {
+    (len as f64 / BUS_BYTES_PER_S * 1e9).round() as u64
+}
 
 /// Everything a fusion run is built from.
 pub struct FuseSetup {
@@ -53,6 +57,15 @@ pub struct FuseSetup {
     pub sigma_range_m: f64,
     /// Run the batch pass at the end.
     pub batch_after_run: bool,
+    /// The camera's delay beyond the bus transfer frames are stamped with until the run has
+    /// measured it, seconds (the configured prior).
+    pub camera_delay_s: f64,
+    /// Measure the delay and the head's mount at the end of the run and re-tag with them.
+    pub self_calibrate: bool,
+    /// The ceiling sensor and its yaw tracker (none when no sensor looks up).
+    pub ceiling: Option<(usize, crate::selfcal::ImageRotation)>,
+    /// The surveyed markers' centre heights in E, by id (those with a surveyed height).
+    pub marker_heights: std::collections::BTreeMap<u32, f64>,
 }
 
 /// Where the time went, per stage.
@@ -66,6 +79,8 @@ pub struct StageTimes {
     pub smoother: Duration,
     /// Interpolating tags.
     pub tagging: Duration,
+    /// Self-calibration: the ceiling sensor's tracking and the end-of-run pass.
+    pub selfcal: Duration,
 }
 
 /// The end-of-run pass's figures.
@@ -118,6 +133,20 @@ pub struct FusionRun {
     /// before it reaches the clock fits.
     host_steps: HostClockSteps,
     camera_clock: CameraClock,
+    /// The delay beyond the bus transfer that exposure times are computed with, seconds.
+    camera_delay_s: f64,
+    self_calibrate: bool,
+    ceiling: Option<(usize, crate::selfcal::ImageRotation)>,
+    /// The ceiling sensor's yaw between frames (frame ids, increment).
+    yaw_increments: Vec<(u64, u64, crate::selfcal::YawIncrement)>,
+    /// Every measured marker sighting (for the head's mount).
+    sightings: Vec<crate::selfcal::MarkerSighting>,
+    /// Surveyed marker heights in E, by id (the head's height from the markers' elevations).
+    marker_heights: std::collections::BTreeMap<u32, f64>,
+    /// The previous frame the ceiling tracker saw.
+    ceiling_prev: Option<u64>,
+    /// What the end-of-run self-calibration found.
+    self_calibration: Option<crate::selfcal::SelfCalibration>,
     /// Time per stage.
     pub times: StageTimes,
 }
@@ -142,6 +171,14 @@ impl FusionRun {
             taken: Taken::default(),
             host_steps: HostClockSteps::new(),
             camera_clock: CameraClock::default(),
+            camera_delay_s: setup.camera_delay_s,
+            self_calibrate: setup.self_calibrate,
+            ceiling: setup.ceiling,
+            yaw_increments: Vec::new(),
+            sightings: Vec::new(),
+            marker_heights: setup.marker_heights,
+            ceiling_prev: None,
+            self_calibration: None,
             times: StageTimes::default(),
         })
     }
@@ -204,7 +241,17 @@ impl FusionRun {
         let t_fit_ns = self.host_steps.frame(meta.t_host_ns);
         let cycle_s = meta
             .cycle_time
-            .map(|c| self.camera_clock.observe(c.to_secs_f64(), t_fit_ns));
+            // The stamp is the exposure's, on the bus clock; what follows it is the camera's
+            // fixed delay and the transfer, which varies with the JPEG's size (a tenth of a
+            // millisecond per 8 kB): the model is fitted to the arrival less the transfer, so
+            // its lower envelope is not the smallest frames' and a large frame is not stamped
+            // early.
+            .map(|c| {
+                self.camera_clock.observe(
+                    c.to_secs_f64(),
+                    t_fit_ns.saturating_sub(transfer_ns(meta.len)),
+                )
+            });
         let t_us = self.exposure_us(t_fit_ns, cycle_s, meta.len);
         self.frames.push(FrameRecord {
             frame_id,
@@ -229,9 +276,40 @@ impl FusionRun {
                 .frame(frame_id, t_us, bytes, meta.mode, &self.rig);
             self.times.markers += t0.elapsed();
             self.add_keyframes(closed)?;
+            let seen = self.camera.take_sightings();
+            self.sightings.extend(seen);
+            let t0 = Instant::now();
+            self.track_ceiling(frame_id, t_us, bytes, meta.mode);
+            self.times.selfcal += t0.elapsed();
         }
         self.tag_ready(false);
         Ok(())
+    }
+
+    /// The ceiling sensor's yaw since the previous frame, kept for the delay estimate. A
+    /// sensor image that does not decode breaks the chain (no increment across it).
+    fn track_ceiling(&mut self, frame_id: u64, t_us: f64, bytes: &[u8], mode: hal::ladybug::Mode) {
+        let Some((sensor, tracker)) = self.ceiling.as_mut() else {
+            return;
+        };
+        let code = self.camera.bayer_to_gray();
+        let result = match self.camera.mosaic(bytes, mode, *sensor) {
+            Ok(mosaic) => tracker.frame(t_us, mosaic, code).map_err(|e| e.to_string()),
+            Err(e) => {
+                tracker.reset();
+                Err(e.to_string())
+            }
+        };
+        match result {
+            Ok(Some(inc)) => {
+                if let Some(prev) = self.ceiling_prev {
+                    self.yaw_increments.push((prev, frame_id, inc));
+                }
+            }
+            Ok(None) => {}
+            Err(e) => log::debug!("frame {frame_id}: ceiling sensor not tracked: {e}"),
+        }
+        self.ceiling_prev = Some(frame_id);
     }
 
     /// The end of the stream: the last scan, the open keyframe runs, the remaining frames
@@ -263,8 +341,13 @@ impl FusionRun {
                 batch_ran: true,
             };
         }
-        // The final tags, with the final clock fits for every exposure time.
+        // The final clock fits for every exposure time.
         self.camera_clock.refit();
+        if self.self_calibrate && report.batch_ran {
+            let t0 = Instant::now();
+            self.run_self_calibration()?;
+            self.times.selfcal += t0.elapsed();
+        }
         let t0 = Instant::now();
         for i in 0..self.frames.len() {
             let f = &self.frames[i];
@@ -276,6 +359,105 @@ impl FusionRun {
         }
         self.times.tagging += t0.elapsed();
         Ok(report)
+    }
+
+    /// The end-of-run self-calibration: the increments re-timed with the final clock fits,
+    /// the delay and the head's mount measured, the graph re-solved with them, and the delay
+    /// and the head the final tags use updated.
+    fn run_self_calibration(&mut self) -> Result<(), FuseError> {
+        let increments: Vec<crate::selfcal::YawIncrement> = self
+            .yaw_increments
+            .iter()
+            .filter_map(|&(f0, f1, inc)| {
+                let t = |f: u64| {
+                    let i = f as usize;
+                    let r = self.frames.get(i)?;
+                    self.exposure_us(self.frame_fit_ns(i), r.cycle_s, r.len)
+                };
+                Some(crate::selfcal::YawIncrement {
+                    t0_us: t(f0)?,
+                    t1_us: t(f1)?,
+                    ..inc
+                })
+            })
+            .collect();
+        let sightings: Vec<crate::selfcal::TimedSighting> = self
+            .sightings
+            .iter()
+            .filter_map(|s| {
+                let i = s.frame_id as usize;
+                let r = self.frames.get(i)?;
+                Some(crate::selfcal::TimedSighting {
+                    t_us: self.exposure_us(self.frame_fit_ns(i), r.cycle_s, r.len)?,
+                    sighting: *s,
+                })
+            })
+            .collect();
+        let head = hal::ladybug::HeadModel::new(self.rig.sensors.clone());
+        let c = head.centre();
+        let pivot = crate::smoother::se2::Point2::new(c[0], c[1]);
+        let cal = crate::selfcal::calibrate(
+            &mut self.graph,
+            &self.rig.sensors,
+            &increments,
+            &sightings,
+            (self.sigma_bearing_rad, self.sigma_range_m),
+            &self.marker_heights,
+            self.rig.platform_z_m,
+            self.camera_delay_s,
+            pivot,
+            &LmParams::default(),
+        )?;
+        match &cal.time_offset {
+            Ok(t) => log::info!(
+                "camera delay: {:.2} +- {:.2} ms (prior {:.2} ms, {} image-rotation increments)",
+                t.delay_s * 1e3,
+                t.sigma_s * 1e3,
+                t.prior_s * 1e3,
+                t.increments
+            ),
+            Err(e) => log::warn!("camera delay not measured: {e}; the prior stays"),
+        }
+        match &cal.head {
+            Ok(h) => log::info!(
+                "head mount: dx {:+.1} +- {:.1} mm, dy {:+.1} +- {:.1} mm, dyaw {:+.3} +- {:.3} deg \
+                 from {} sightings{}",
+                h.correction.dx_m * 1e3,
+                h.sigma.dx_m * 1e3,
+                h.correction.dy_m * 1e3,
+                h.sigma.dy_m * 1e3,
+                h.correction.dyaw_rad.to_degrees(),
+                h.sigma.dyaw_rad.to_degrees(),
+                h.sightings,
+                if cal.head_applied { "" } else { " (not constrained: not applied)" }
+            ),
+            Err(e) => log::warn!("head mount not measured: {e}"),
+        }
+        match &cal.tilt {
+            Ok(t) => log::info!(
+                "head tilt: roll {:+.3} +- {:.3} deg, pitch {:+.3} +- {:.3} deg from {} marker edges",
+                t.droll_rad.to_degrees(),
+                t.sigma_roll_rad.to_degrees(),
+                t.dpitch_rad.to_degrees(),
+                t.sigma_pitch_rad.to_degrees(),
+                t.edges
+            ),
+            Err(e) => log::warn!("head tilt not measured: {e}"),
+        }
+        self.camera_delay_s += cal.delay_change_s();
+        self.rig.sensors = head.corrected(&cal.applied_correction()).sensors;
+        self.self_calibration = Some(cal);
+        Ok(())
+    }
+
+    /// What the end-of-run self-calibration found (`None` before the end, or when off).
+    pub fn self_calibration(&self) -> Option<&crate::selfcal::SelfCalibration> {
+        self.self_calibration.as_ref()
+    }
+
+    /// The camera delay beyond the bus transfer the exposure times use now, seconds.
+    pub fn camera_delay_s(&self) -> f64 {
+        self.camera_delay_s
     }
 
     /// Records since the last call (frames once they have their online tag).
@@ -341,14 +523,15 @@ impl FusionRun {
         self.camera.stats
     }
 
-    /// Exposure on the LIDAR timeline: the arrival (from the camera clock model when the frame
-    /// has a cycle-time stamp, else its host stamp) minus the transfer delay.
+    /// Exposure on the LIDAR timeline: the frame's readout end (the arrival less the frame's
+    /// bus transfer; from the camera clock model when the frame has a cycle-time stamp, else
+    /// its host stamp) minus the camera's delay.
     fn exposure_us(&self, t_host_ns: u64, cycle_s: Option<f64>, len: usize) -> Option<f64> {
-        let arrival_ns = cycle_s
+        let readout_ns = cycle_s
             .and_then(|x| self.camera_clock.arrival_ns(x))
-            .unwrap_or(t_host_ns);
-        let arrival_us = self.lidar.sensor_us(arrival_ns)?;
-        Some(arrival_us - (READOUT_S + len as f64 / BUS_BYTES_PER_S) * 1e6)
+            .unwrap_or_else(|| t_host_ns.saturating_sub(transfer_ns(len)));
+        let readout_us = self.lidar.sensor_us(readout_ns)?;
+        Some(readout_us - self.camera_delay_s * 1e6)
     }
 
     fn add_keyframes(

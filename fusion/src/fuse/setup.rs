@@ -159,6 +159,14 @@ pub fn setup_from_config(
         RangeMethod::AreaRat12 => m.range_model.sigma_m,
         RangeMethod::Pnp => n.pnp_range_sigma_m,
     };
+    // The ceiling sensor's tracker (none if that sensor does not look up or down).
+    let ceiling = {
+        let i = f.ceiling_sensor.index();
+        rig.sensors
+            .get(i)
+            .and_then(crate::selfcal::ImageRotation::new)
+            .map(|t| (i, t))
+    };
     Ok(Setup {
         fuse: FuseSetup {
             calibration,
@@ -170,6 +178,10 @@ pub fn setup_from_config(
             sigma_bearing_rad: n.bearing_sigma_deg.to_radians(),
             sigma_range_m,
             batch_after_run: f.batch_after_run,
+            camera_delay_s: f.camera_delay_s,
+            self_calibrate: f.self_calibrate,
+            ceiling,
+            marker_heights: survey.iter().filter_map(|m| Some((m.id, m.z_m?))).collect(),
         },
         survey,
     })

@@ -25,6 +25,7 @@ use crate::database::{
     SensorRow,
 };
 
+use super::geotag::Rig;
 use super::records::{FrameRecord, GapKind, Tag};
 use super::run::FusionRun;
 use super::survey::SurveyedMarker;
@@ -207,6 +208,23 @@ impl RunDatabase {
     pub fn write_final(&mut self, run: &mut FusionRun) -> Result<(), DatabaseError> {
         self.flush(run)?;
         let t0 = Instant::now();
+        if let Some(cal) = run.self_calibration() {
+            // The final tags use the head as the run measured it: so do their rows, and the
+            // sensors table says which extrinsics those are (the online rows keep the
+            // configured head they were composed with).
+            if cal.head_applied {
+                self.rig = DbRig::from_rig(run.rig());
+                for (i, iso) in self.rig.platform_from_sensor.iter().enumerate() {
+                    self.db.update_sensor_extrinsic(i as u8, iso)?;
+                }
+            }
+            self.db.set_meta(
+                "self_calibration",
+                &serde_json::to_string(cal).unwrap_or_default(),
+            )?;
+        }
+        self.db
+            .set_meta("camera_delay_s", &run.camera_delay_s().to_string())?;
         let rig = &self.rig;
         let mut frame_poses = Vec::with_capacity(run.frames().len() * SENSORS);
         for f in run.frames() {
@@ -287,6 +305,17 @@ impl DbRig {
             platform_from_sensor: config::camera::SensorId::ALL
                 .map(|id| platform_from_sensor(config.camera.sensors.get(id))),
             platform_height_m: config.fusion.platform_height_m,
+        }
+    }
+
+    /// The head as fusion's rig holds it (after the self-calibration moved it).
+    fn from_rig(rig: &Rig) -> DbRig {
+        DbRig {
+            platform_from_sensor: std::array::from_fn(|i| {
+                let s = &rig.sensors[i];
+                crate::database::rows::isometry(&s.r_p_s, s.t_p_s)
+            }),
+            platform_height_m: rig.platform_z_m,
         }
     }
 

@@ -14,6 +14,8 @@
 //!   pose at any time.
 //! - [`lidar`]: the HDL-64E S2 simulator, a [`hal::source::LidarSource`].
 //! - [`truth`]: ground-truth files (`platform.tum`, `landmarks.csv`, `survey.csv`).
+//! - [`truth_offsets`]: how the simulated cart differs from its configuration (camera delay,
+//!   head and sensor mounts, lenses, the LIDAR's mount).
 //! - [`run`]: writing a simulated run directory (the layout is [`hal::record::RunDir`]), its
 //!   settings (`sim.toml`) and its host timeline.
 //! - [`rng`]: the seeded random numbers that make a run reproducible byte for byte.
@@ -38,6 +40,7 @@ pub mod rng;
 pub mod run;
 pub mod trajectory;
 pub mod truth;
+pub mod truth_offsets;
 pub mod world;
 pub mod world_file;
 

@@ -80,6 +80,11 @@ pub struct LidarSimConfig {
     pub host_latency_us: f64,
     /// Seed of the range noise.
     pub seed: u64,
+    /// The LIDAR's true mount on the platform, moved from the configured one (the platform
+    /// origin, axes aligned) by this correction about its origin; set from the run's
+    /// truth offsets (`[lidar]`), not a setting of its own.
+    #[serde(skip)]
+    pub mount: hal::ladybug::RigidCorrection,
 }
 
 impl Default for LidarSimConfig {
@@ -94,6 +99,7 @@ impl Default for LidarSimConfig {
             azimuth0_deg: 0.0,
             host_latency_us: 150.0,
             seed: 1,
+            mount: hal::ladybug::RigidCorrection::default(),
         }
     }
 }
@@ -151,6 +157,9 @@ pub struct LidarSimulator {
     rng: Rng,
     normal: NormalTable,
     repr: Repr,
+    /// The mount's rotation (platform from the LIDAR's configured axes) and origin in P.
+    mount_r: [[f64; 3]; 3],
+    mount_t: [f64; 3],
 }
 
 impl LidarSimulator {
@@ -221,6 +230,7 @@ impl LidarSimulator {
             (start_s + d).min(trajectory.duration_s())
         });
         let end_packet = (end_s / PACKET_PERIOD_S).floor() as u64;
+        let (mount_r, mount_t) = (config.mount.rotation(), config.mount.translation());
         Ok(LidarSimulator {
             caster: RayCaster::new(world),
             trajectory,
@@ -240,6 +250,8 @@ impl LidarSimulator {
             end_packet: end_packet.max(first_packet),
             normal: NormalTable::new(),
             repr: Repr::default(),
+            mount_r,
+            mount_t,
         })
     }
 
@@ -321,16 +333,27 @@ impl LidarSimulator {
             let t = t0_s + f as f64 * FIRING_PERIOD_S;
             let pose = self.trajectory.pose_at(t);
             let (sy, cy) = pose.yaw_rad.sin_cos();
-            // L -> E: v_P = (l.y, -l.x, l.z), then the yaw.
+            let m = &self.mount_r;
+            // L -> E: v_P = M (l.y, -l.x, l.z) (M: the mount's rotation, identity unless the
+            // truth offsets turn the LIDAR), then the yaw.
             let to_e = |l: [f64; 3]| -> [f64; 3] {
-                let (px, py) = (l[1], -l[0]);
-                [cy * px - sy * py, sy * px + cy * py, l[2]]
+                let n = [l[1], -l[0], l[2]];
+                let [px, py, pz] =
+                    [0, 1, 2].map(|i| m[i][0] * n[0] + m[i][1] * n[1] + m[i][2] * n[2]);
+                [cy * px - sy * py, sy * px + cy * py, pz]
             };
             let to_l = |e: [f64; 3]| -> [f64; 3] {
-                let (px, py) = (cy * e[0] + sy * e[1], -sy * e[0] + cy * e[1]);
-                [-py, px, e[2]]
+                let p = [cy * e[0] + sy * e[1], -sy * e[0] + cy * e[1], e[2]];
+                let [nx, ny, nz] =
+                    [0, 1, 2].map(|j| m[0][j] * p[0] + m[1][j] * p[1] + m[2][j] * p[2]);
+                [-ny, nx, nz]
             };
-            let origin = [pose.x_m, pose.y_m, self.sensor_z_m];
+            let mt = self.mount_t;
+            let origin = [
+                pose.x_m + cy * mt[0] - sy * mt[1],
+                pose.y_m + sy * mt[0] + cy * mt[1],
+                self.sensor_z_m + mt[2],
+            ];
             for bank in [Bank::Upper, Bank::Lower] {
                 let k = 2 * f + usize::from(bank == Bank::Lower);
                 let block = &mut self.repr.blocks[k];

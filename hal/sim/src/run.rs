@@ -20,6 +20,7 @@ use super::lidar::{LidarSimConfig, LidarSimulator};
 use super::rng::mix64;
 use super::trajectory::{Trajectory, TrajectoryConfig, TrajectoryError};
 use super::truth::{self, PLATFORM_RATE_HZ, SURVEY_SIGMA_M};
+use super::truth_offsets::TruthOffsets;
 use super::world::{World, WorldError};
 use super::world_file::WorldFileError;
 use hal::ladybug::HeadModel;
@@ -89,6 +90,9 @@ pub struct SimRunConfig {
     pub platform_rate_hz: f64,
     /// The host clock.
     pub host: HostTimeline,
+    /// How the simulated cart differs from its configuration (`sim run --truth-offsets`).
+    #[serde(skip_serializing_if = "TruthOffsets::is_zero")]
+    pub truth_offsets: TruthOffsets,
 }
 
 impl Default for SimRunConfig {
@@ -119,6 +123,7 @@ impl SimRunConfig {
             survey_sigma_m: SURVEY_SIGMA_M,
             platform_rate_hz: PLATFORM_RATE_HZ,
             host: HostTimeline::default(),
+            truth_offsets: TruthOffsets::default(),
         }
     }
 
@@ -309,23 +314,42 @@ pub fn write_run(
         truth::write_survey_csv(out, world, config.survey_sigma_m, config.survey_seed())
     })?;
 
+    // The truth: what the cart believes (run.toml, `camera`) moved by the offsets.
+    let offsets = &config.truth_offsets;
+    if !offsets.is_zero() {
+        write_file(&run.truth().offsets_toml(), |out| {
+            writeln!(
+                out,
+                "# true minus configured, as `sim run --truth-offsets` applied it"
+            )?;
+            out.write_all(offsets.to_toml().as_bytes())
+        })?;
+    }
+    let lidar_truth = LidarSimConfig {
+        mount: offsets.lidar,
+        ..config.lidar.clone()
+    };
+    let mut camera_truth = config.camera.clone();
+    camera_truth.clock.readout_s += offsets.camera.delay_s;
+    let head_truth = camera.map(|h| offsets.true_head(h));
+
     let started = Instant::now();
     let lidar = LidarSimulator::new(
         world,
         trajectory.clone(),
         calibration,
-        config.lidar.clone(),
+        lidar_truth,
         config.host,
         0.0,
         Some(end_s),
     )?;
-    let camera = camera
+    let camera = head_truth
         .map(|head| {
             CameraSimulator::new(
                 world,
                 trajectory,
-                head.clone(),
-                config.camera.clone(),
+                head,
+                camera_truth,
                 config.host,
                 config.lidar.sensor_height_m,
                 Some(end_s),

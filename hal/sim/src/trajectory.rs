@@ -359,6 +359,7 @@ impl Builder {
             }
         }
         let (points, marks_s) = fillet_path(polyline, self.config.turn_radius_m);
+        let points = ease_curvature(&points);
         let n = points.len();
         if n < 2 {
             return Ok(Vec::new());
@@ -456,6 +457,84 @@ impl Builder {
             })
             .collect())
     }
+}
+
+/// Arc length over which the steering eases into and out of a turn (the Gaussian's sigma),
+/// metres. A line meeting an arc is a step in curvature: a yaw rate that jumps from 0 to
+/// v / r in no time, which no cart pushed by a person does (its yaw rate ramps over a second
+/// or so), and which a LIDAR's constant-velocity deskew of the 100 ms scan holding the step
+/// cannot follow.
+const EASE_SIGMA_M: f64 = 0.3;
+
+/// The path with its curvature eased: positions smoothed along the arc length by a Gaussian
+/// of [`EASE_SIGMA_M`] (point-reflected at the ends, which keeps straight stretches and both
+/// end points exactly where they were), heading and curvature taken from the smoothed
+/// positions. The corners are cut by a few millimetres; the curvature ramps instead of
+/// stepping.
+fn ease_curvature(points: &[PathPoint]) -> Vec<PathPoint> {
+    let n = points.len();
+    let half = (3.0 * EASE_SIGMA_M / STEP_M).ceil() as isize;
+    // A straight leg has nothing to ease (and a short one, like the correlation movements,
+    // is shorter than the kernel).
+    if n < 3 || points.iter().all(|p| p.curvature == 0.0) {
+        return points.to_vec();
+    }
+    let weights: Vec<f64> = (-half..=half)
+        .map(|k| (-0.5 * (k as f64 * STEP_M / EASE_SIGMA_M).powi(2)).exp())
+        .collect();
+    let total: f64 = weights.iter().sum();
+    // Point reflection about an end: p(-k) = 2 p(0) - p(k).
+    let at = |i: isize| -> [f64; 2] {
+        let last = n as isize - 1;
+        let (base, j, sign) = if i < 0 {
+            (0, -i, -1.0)
+        } else if i > last {
+            (last, 2 * last - i, -1.0)
+        } else {
+            (i, i, 1.0)
+        };
+        let j = j.clamp(0, last) as usize;
+        let b = points[base as usize];
+        if sign > 0.0 {
+            [points[j].x, points[j].y]
+        } else {
+            [2.0 * b.x - points[j].x, 2.0 * b.y - points[j].y]
+        }
+    };
+    let smooth: Vec<[f64; 2]> = (0..n as isize)
+        .map(|i| {
+            let mut p = [0.0; 2];
+            for (k, w) in (-half..=half).zip(&weights) {
+                let q = at(i + k);
+                p[0] += w * q[0];
+                p[1] += w * q[1];
+            }
+            [p[0] / total, p[1] / total]
+        })
+        .collect();
+    let mut out: Vec<PathPoint> = (0..n)
+        .map(|i| {
+            let (a, b) = (smooth[i.saturating_sub(1)], smooth[(i + 1).min(n - 1)]);
+            let h = (b[1] - a[1]).atan2(b[0] - a[0]);
+            // Continuous with the geometric heading (which may be unwrapped past +-pi).
+            let heading = points[i].heading + wrap_angle(h - points[i].heading);
+            PathPoint {
+                x: smooth[i][0],
+                y: smooth[i][1],
+                heading,
+                curvature: 0.0,
+            }
+        })
+        .collect();
+    for i in 0..n {
+        let (a, b) = (
+            out[i.saturating_sub(1)].heading,
+            out[(i + 1).min(n - 1)].heading,
+        );
+        let ds = STEP_M * ((i + 1).min(n - 1) - i.saturating_sub(1)) as f64;
+        out[i].curvature = wrap_angle(b - a) / ds;
+    }
+    out
 }
 
 /// The polyline with its corners rounded on arcs, sampled every [`STEP_M`]; also the arc
@@ -599,7 +678,34 @@ mod tests {
         let p = t.pose_at(0.0);
         assert_eq!((p.x_m, p.y_m, p.yaw_rad), (0.0, 1.2, 0.0));
         let end = t.pose_at(d);
-        assert!(end.x_m.abs() < 1e-6 && (end.y_m - 1.2).abs() < 1e-6 && end.yaw_rad.abs() < 1e-6);
+        assert!(
+            end.x_m.abs() < 1e-6 && (end.y_m - 1.2).abs() < 1e-6 && end.yaw_rad.abs() < 1e-6,
+            "{end:?}"
+        );
+    }
+
+    #[test]
+    fn turns_ease_in_and_out() {
+        // The yaw rate ramps into a turn instead of stepping (a person steering): its change
+        // over 100 ms, one LIDAR scan, stays a fraction of the turn's rate.
+        let (_, t) = default_run();
+        let mut peak_rate = 0.0f64;
+        let mut worst_change = 0.0f64;
+        let mut time = 0.2;
+        let rate = |t0: f64| {
+            let (a, b) = (t.state_at(t0 - 0.05), t.state_at(t0 + 0.05));
+            wrap_angle(b.pose.yaw_rad - a.pose.yaw_rad) / 0.1
+        };
+        while time < t.duration_s() - 0.2 {
+            peak_rate = peak_rate.max(rate(time).abs());
+            worst_change = worst_change.max((rate(time + 0.1) - rate(time)).abs());
+            time += 0.01;
+        }
+        assert!(peak_rate > 0.3, "the loop turns: {peak_rate} rad/s");
+        assert!(
+            worst_change < 0.3 * peak_rate,
+            "yaw rate changes {worst_change} rad/s within a scan (peak {peak_rate})"
+        );
     }
 
     #[test]

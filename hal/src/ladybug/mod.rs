@@ -22,6 +22,7 @@
 //! the open sources, so the mapping to truthcart's s0..s5 is configuration (applied above the
 //! HAL, in decoding).
 
+pub mod correction;
 pub mod cycle_time;
 pub mod file_source;
 pub mod frame;
@@ -35,6 +36,7 @@ pub mod sequence;
 use std::fmt;
 use std::str::FromStr;
 
+pub use correction::RigidCorrection;
 pub use cycle_time::CycleTime;
 pub use frame::{Entry, Frame, FrameError, ImageInfo, Repr};
 pub use head::{BayerCells, BayerPattern, HeadModel, SensorModel};

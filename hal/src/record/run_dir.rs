@@ -98,6 +98,12 @@ impl TruthDir {
     pub fn camera_frames_csv(&self) -> PathBuf {
         self.root.join("camera_frames.csv")
     }
+
+    /// `offsets.toml`: how the simulated cart differed from its configuration (only when
+    /// it did).
+    pub fn offsets_toml(&self) -> PathBuf {
+        self.root.join("offsets.toml")
+    }
 }
 
 /// The paths of a run directory (see the module documentation).

@@ -16,6 +16,12 @@ pub enum CalibrateCommand {
     /// distance = f(area)) to marker areas at known distances and rank them by MATLAB's RMSE,
     /// sqrt(SSE / (n - k)).
     Range(RangeArgs),
+    /// The camera's exposure delay beyond the bus transfer, measured from a recorded run:
+    /// the ceiling sensor's image rotation against the LIDAR's yaw (the cart must turn).
+    TimeOffset(super::calibrate_run::TimeOffsetArgs),
+    /// The camera head's mount on the cart (x, y, yaw), measured from a recorded run: marker
+    /// keyframes against the LIDAR trajectory and the survey.
+    Extrinsics(super::calibrate_run::ExtrinsicsArgs),
 }
 
 /// `truthcart calibrate range`
@@ -54,6 +60,8 @@ pub struct RangeArgs {
 pub fn run(cmd: CalibrateCommand) -> anyhow::Result<ExitCode> {
     match cmd {
         CalibrateCommand::Range(args) => range(args),
+        CalibrateCommand::TimeOffset(args) => super::calibrate_run::time_offset(args),
+        CalibrateCommand::Extrinsics(args) => super::calibrate_run::extrinsics(args),
     }
 }
 

@@ -97,41 +97,22 @@ struct Summary {
     subscriber_dropped_packets: u64,
     subscriber_dropped_frames: u64,
     peak_rss_mib: Option<f64>,
+    selfcal_s: f64,
+    /// The camera delay beyond the bus transfer the final tags use, seconds.
+    camera_delay_s: f64,
+    /// What the end-of-run self-calibration measured.
+    self_calibration: Option<fusion::selfcal::SelfCalibration>,
     truth: Option<TruthReport>,
 }
 
 pub fn run(args: FuseArgs) -> anyhow::Result<ExitCode> {
     // Signals first, before any thread exists (they inherit the mask).
     let stop = super::termination::termination_flag().context("signal handling")?;
-    let config_path = match (&args.config, &args.run) {
-        (Some(c), _) => c.clone(),
-        (None, Some(run)) => RunDir::new(run).run_toml(),
-        (None, None) => anyhow::bail!("live fusion needs --config FILE (the daemon's)"),
-    };
-    let mut cfg = super::load_config(&config_path)?;
-    if let Some(s) = &args.survey {
-        cfg.markers.landmarks =
-            Some(std::fs::canonicalize(s).with_context(|| format!("{}", s.display()))?);
-    }
-    let base = config_path.parent().unwrap_or(Path::new(".")).to_owned();
-    // Over a recorded run the capture is at hand before decoding starts: without
-    // lidar.calibration, the block the unit streamed in it decodes it (rig::calibration's
-    // rule, as for every capture reader). Live fusion decodes from the first packet, before a
-    // status cycle is complete.
-    let streamed = match &args.run {
-        Some(run) if cfg.lidar.calibration.is_none() => {
-            let pcap = RunDir::new(run).lidar_pcap();
-            if pcap.is_file() {
-                // The port fusion::fuse::offline reads the run's capture on.
-                let file = PcapFile::open(&pcap)?;
-                super::lidar::streamed_calibration(&file, DATA_PORT)?
-            } else {
-                None
-            }
-        }
-        _ => None,
-    };
-    let setup = setup_from_config(&cfg, &base, streamed)?;
+    let (cfg, setup) = configured_setup(
+        args.config.as_deref(),
+        args.run.as_deref(),
+        args.survey.as_deref(),
+    )?;
     let survey = setup.survey.clone();
     let mut fusion = FusionRun::new(setup.fuse)?;
     let t0 = Instant::now();
@@ -261,6 +242,9 @@ pub fn run(args: FuseArgs) -> anyhow::Result<ExitCode> {
         subscriber_dropped_packets: dropped_packets,
         subscriber_dropped_frames: dropped_frames,
         peak_rss_mib: peak_rss_mib(),
+        selfcal_s: t.selfcal.as_secs_f64(),
+        camera_delay_s: fusion.camera_delay_s(),
+        self_calibration: fusion.self_calibration().cloned(),
         truth,
     };
     if args.json {
@@ -269,6 +253,45 @@ pub fn run(args: FuseArgs) -> anyhow::Result<ExitCode> {
         println!("{}", serde_json::to_string_pretty(&summary)?);
     }
     Ok(ExitCode::SUCCESS)
+}
+
+/// The configuration (`config`, else over a recorded run its run.toml) and the fusion
+/// setup from it, with `survey` overriding markers.landmarks.
+pub(super) fn configured_setup(
+    config: Option<&Path>,
+    run: Option<&Path>,
+    survey: Option<&Path>,
+) -> anyhow::Result<(config::Config, fusion::fuse::setup::Setup)> {
+    let config_path = match (config, run) {
+        (Some(c), _) => c.to_owned(),
+        (None, Some(run)) => RunDir::new(run).run_toml(),
+        (None, None) => anyhow::bail!("live fusion needs --config FILE (the daemon's)"),
+    };
+    let mut cfg = super::load_config(&config_path)?;
+    if let Some(s) = survey {
+        cfg.markers.landmarks =
+            Some(std::fs::canonicalize(s).with_context(|| format!("{}", s.display()))?);
+    }
+    let base = config_path.parent().unwrap_or(Path::new(".")).to_owned();
+    // Over a recorded run the capture is at hand before decoding starts: without
+    // lidar.calibration, the block the unit streamed in it decodes it (rig::calibration's
+    // rule, as for every capture reader). Live fusion decodes from the first packet, before a
+    // status cycle is complete.
+    let streamed = match run {
+        Some(run) if cfg.lidar.calibration.is_none() => {
+            let pcap = RunDir::new(run).lidar_pcap();
+            if pcap.is_file() {
+                // The port fusion::fuse::offline reads the run's capture on.
+                let file = PcapFile::open(&pcap)?;
+                super::lidar::streamed_calibration(&file, DATA_PORT)?
+            } else {
+                None
+            }
+        }
+        _ => None,
+    };
+    let setup = setup_from_config(&cfg, &base, streamed)?;
+    Ok((cfg, setup))
 }
 
 /// The process's peak resident set (VmHWM), MiB.

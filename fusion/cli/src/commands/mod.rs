@@ -3,6 +3,7 @@
 pub mod acquire;
 pub mod args;
 pub mod calibrate;
+pub mod calibrate_run;
 pub mod camera;
 pub mod config;
 pub mod control;

@@ -62,6 +62,11 @@ pub enum SimCommand {
         /// built-in one).
         #[arg(long)]
         config: Option<PathBuf>,
+        /// How the true cart differs from its configuration (TOML: `[camera] delay_s`,
+        /// `[head]`, `[sensors.sN]`, `[lidar]`; see `sim::truth_offsets`). run.toml keeps
+        /// the configured values; the sensors see the truth; truth/offsets.toml records it.
+        #[arg(long, value_name = "FILE")]
+        truth_offsets: Option<PathBuf>,
     },
     /// Thesis experiment 1: render one centred marker head-on at known distances and write
     /// the images and, per marker size, `range.csv` (`distance_m,area_px`, the detected
@@ -361,6 +366,7 @@ pub fn run(cmd: SimCommand) -> anyhow::Result<ExitCode> {
             resolution,
             lidar_only,
             config,
+            truth_offsets,
         } => {
             if let Some(s) = seconds {
                 if !(s.is_finite() && s > 0.0) {
@@ -376,6 +382,14 @@ pub fn run(cmd: SimCommand) -> anyhow::Result<ExitCode> {
             let mut sim = SimRunConfig::with_seed(seed);
             sim.trajectory.loops = loops;
             sim.seconds = seconds;
+            if let Some(path) = &truth_offsets {
+                let text = std::fs::read_to_string(path)
+                    .with_context(|| format!("reading {}", path.display()))?;
+                sim.truth_offsets = sim::truth_offsets::TruthOffsets::from_toml(
+                    &text,
+                    &path.display().to_string(),
+                )?;
+            }
             // The snapshot a recorder would write, with the camera on the simulator backend
             // (sim.toml says the whole run is simulated).
             let mut cart = match &config {
