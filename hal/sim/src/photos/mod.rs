@@ -5,13 +5,20 @@
 //! - [`pinhole`]: the camera (a lens at a full 3D pose) and the per-pixel rays of its lens.
 //! - [`render`]: one photo, every pixel cast in 3D, through a phone's processing.
 //! - [`query`]: seeded query poses along the cart's path, the benchmark's distribution.
+//! - [`board`]: calibration boards (chessboard, ChArUco) placed in front of a camera and
+//!   rendered through its lens, for scoring intrinsics calibration against the lens.
 //!
 //! [`render_photos`] writes a photo set: `DIR/NNNN.png` (8-bit RGB, in pose order from 0000,
 //! [`photo_file_name`]) and `DIR/truth.tum` ([`TRUTH_TUM`], the poses as rendered, camera in E,
 //! x right, y down, z forward: [`crate::truth::write_camera_poses_tum`]); the binary adds
 //! `DIR/camera.toml` ([`CAMERA_TOML`], the camera description). [`phone_lens`] is the phone
 //! preset (`truthcart sim photos --camera phone`).
+//!
+//! [`render_board_images`] writes a calibration image set the same way: `DIR/NNNN.png` and
+//! `DIR/boards.csv` ([`BOARDS_CSV`], each board's true pose in the camera frame); the binary
+//! adds `DIR/camera.toml`, the lens they were rendered through.
 
+pub mod board;
 pub mod pinhole;
 pub mod query;
 pub mod render;
@@ -24,10 +31,16 @@ use hal::intrinsics::Intrinsics;
 use hal::record::TruthDir;
 
 use super::rng::mix64;
-use super::truth::{read_platform_tum, write_camera_poses_tum, CameraPose, TruthReadError};
+use super::truth::{
+    quaternion_xyzw, read_platform_tum, write_camera_poses_tum, CameraPose, TruthReadError,
+};
 use super::world::World;
 use super::world_file::WorldFileError;
 
+pub use board::{
+    board_poses, BoardError, BoardPattern, BoardPose, BoardPoseConfig, BoardPoseError,
+    BoardRenderer, CalibrationBoard,
+};
 pub use pinhole::{PhotoCamera, PixelRays};
 pub use query::{hand_held_rotation, query_poses, QueryPoseConfig, QueryPoseError};
 pub use render::{PhotoLook, PhotoRenderer};
@@ -36,6 +49,10 @@ pub use render::{PhotoLook, PhotoRenderer};
 pub const TRUTH_TUM: &str = "truth.tum";
 /// The camera description of a photo set, in its directory.
 pub const CAMERA_TOML: &str = "camera.toml";
+/// The boards' true poses of a calibration image set, in its directory: CSV
+/// `image,x_m,y_m,z_m,qx,qy,qz,qw`, the board frame's origin in the camera frame and the
+/// rotation camera-from-board ([`BoardPose`]).
+pub const BOARDS_CSV: &str = "boards.csv";
 
 /// The file name of photo `index` of a set: `0000.png`, `0001.png`, ...
 pub fn photo_file_name(index: usize) -> String {
@@ -69,6 +86,9 @@ pub enum PhotoError {
     /// Query poses could not be drawn.
     #[error(transparent)]
     QueryPoses(#[from] QueryPoseError),
+    /// Board placements could not be drawn.
+    #[error(transparent)]
+    BoardPoses(#[from] BoardPoseError),
     /// No pose to render.
     #[error("no pose to render")]
     NoPoses,
@@ -157,6 +177,54 @@ pub fn render_photos(
     let mut w = BufWriter::new(std::fs::File::create(&truth).map_err(io)?);
     write_camera_poses_tum(&mut w, poses).map_err(io)?;
     std::io::Write::flush(&mut w).map_err(io)?;
+    Ok(PhotoSetSummary {
+        photos: poses.len(),
+        render_s_per_photo: render_s / poses.len() as f64,
+        wall_s: start.elapsed().as_secs_f64(),
+    })
+}
+
+/// Renders `board` through `lens` at each of `poses` into `out` (created if needed):
+/// `NNNN.png` per pose and `boards.csv`. Each image's look (exposure, white balance, tone curve,
+/// vignetting) and sensor noise are seeded by `seed` and its index, as [`render_photos`]'s are.
+/// `progress` is called with the number of images written after each.
+pub fn render_board_images(
+    lens: &Intrinsics,
+    board: &CalibrationBoard,
+    poses: &[BoardPose],
+    out: &Path,
+    seed: u64,
+    threads: usize,
+    mut progress: impl FnMut(usize),
+) -> Result<PhotoSetSummary, PhotoError> {
+    let start = Instant::now();
+    if poses.is_empty() {
+        return Err(PhotoError::NoPoses);
+    }
+    check_lens(lens)?;
+    std::fs::create_dir_all(out).map_err(|source| PhotoError::Io {
+        path: out.to_owned(),
+        source,
+    })?;
+    let renderer = BoardRenderer::new(lens, board.clone()).with_threads(threads);
+    let mut render_s = 0.0;
+    let mut csv = String::from("image,x_m,y_m,z_m,qx,qy,qz,qw\n");
+    for (i, pose) in poses.iter().enumerate() {
+        let (look_seed, noise_seed) = photo_seeds(seed, i);
+        let t = Instant::now();
+        let rgb = renderer.render(pose, &PhotoLook::seeded(look_seed), noise_seed);
+        render_s += t.elapsed().as_secs_f64();
+        let name = photo_file_name(i);
+        write_png(&out.join(&name), lens.width, lens.height, &rgb)?;
+        let [x, y, z] = pose.t_c_b;
+        let [qx, qy, qz, qw] = quaternion_xyzw(&pose.r_c_b);
+        csv.push_str(&format!(
+            "{name},{x:.9},{y:.9},{z:.9},{qx:.12},{qy:.12},{qz:.12},{qw:.12}\n"
+        ));
+        progress(i + 1);
+    }
+    let path = out.join(BOARDS_CSV);
+    std::fs::write(&path, csv).map_err(|source| PhotoError::Io { path, source })?;
     Ok(PhotoSetSummary {
         photos: poses.len(),
         render_s_per_photo: render_s / poses.len() as f64,

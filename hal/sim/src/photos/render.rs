@@ -110,46 +110,79 @@ impl PhotoRenderer {
     /// `noise_seed` fixes the sensor noise.
     pub fn render(&self, pose: &CameraPose, look: &PhotoLook, noise_seed: u64) -> Vec<u8> {
         let (w, h) = self.rays.size();
-        let mut rgb = vec![0u8; w * h * 3];
-        let tone: Vec<f32> = (0..TONE_LUT)
-            .map(|i| 255.0 * (i as f32 / (TONE_LUT - 1) as f32).powf(1.0 / look.gamma))
-            .collect();
+        let develop = Development::new(look, &self.normals, noise_seed);
         let shot = Shot {
             renderer: self,
             pose,
             look,
-            tone: &tone,
-            noise_seed,
         };
-        let rows_per_band = h.div_ceil(self.threads.min(h).max(1));
-        std::thread::scope(|scope| {
-            for (band, chunk) in rgb.chunks_mut(rows_per_band * w * 3).enumerate() {
-                let shot = &shot;
-                scope.spawn(move || {
-                    for (i, row) in chunk.chunks_mut(w * 3).enumerate() {
-                        shot.row(band * rows_per_band + i, row);
-                    }
-                });
-            }
-        });
-        rgb
+        render_rows(w, h, self.threads, |row, out| {
+            develop.row(row, w, h, out, |col| shot.radiance(col, row))
+        })
     }
 }
 
-/// One photo being rendered: what every row needs.
-struct Shot<'a> {
-    renderer: &'a PhotoRenderer,
-    pose: &'a CameraPose,
+/// Renders a `width` x `height` 8-bit RGB image in parallel bands of rows over `threads`
+/// threads, `row(index, bytes)` filling one row.
+pub(crate) fn render_rows(
+    width: usize,
+    height: usize,
+    threads: usize,
+    row: impl Fn(usize, &mut [u8]) + Sync,
+) -> Vec<u8> {
+    let mut rgb = vec![0u8; width * height * 3];
+    let rows_per_band = height.div_ceil(threads.min(height).max(1));
+    std::thread::scope(|scope| {
+        for (band, chunk) in rgb.chunks_mut(rows_per_band * width * 3).enumerate() {
+            let row = &row;
+            scope.spawn(move || {
+                for (i, bytes) in chunk.chunks_mut(width * 3).enumerate() {
+                    row(band * rows_per_band + i, bytes);
+                }
+            });
+        }
+    });
+    rgb
+}
+
+/// A camera's processing of one shot, scene light to 8-bit RGB: white balance, vignetting,
+/// exposure, tone curve and sensor noise ([`PhotoLook`]). Each row's noise is seeded by the
+/// row, so an image's bytes do not depend on how rows are shared between threads.
+pub(crate) struct Development<'a> {
     look: &'a PhotoLook,
-    tone: &'a [f32],
+    tone: Vec<f32>,
+    normals: &'a NormalTable,
     noise_seed: u64,
 }
 
-impl Shot<'_> {
-    /// Renders image row `row` into `out` (`width * 3` bytes).
-    fn row(&self, row: usize, out: &mut [u8]) {
-        let r = self.renderer;
-        let (w, h) = r.rays.size();
+impl<'a> Development<'a> {
+    /// The processing of a shot with `look`, its noise seeded by `noise_seed`.
+    pub(crate) fn new(
+        look: &'a PhotoLook,
+        normals: &'a NormalTable,
+        noise_seed: u64,
+    ) -> Development<'a> {
+        let tone = (0..TONE_LUT)
+            .map(|i| 255.0 * (i as f32 / (TONE_LUT - 1) as f32).powf(1.0 / look.gamma))
+            .collect();
+        Development {
+            look,
+            tone,
+            normals,
+            noise_seed,
+        }
+    }
+
+    /// Develops image row `row` of a `w` x `h` image into `out` (`w * 3` bytes) from the scene
+    /// light of each column, `radiance(col)` (albedo times light, per channel).
+    pub(crate) fn row(
+        &self,
+        row: usize,
+        w: usize,
+        h: usize,
+        out: &mut [u8],
+        radiance: impl Fn(usize) -> [f32; 3],
+    ) {
         let look = self.look;
         // Vignetting: cos^4-like fall-off, as a quadratic in the squared radius from the
         // image centre (1 at the corners).
@@ -159,7 +192,7 @@ impl Shot<'_> {
         let mut noise_state = mix64(self.noise_seed ^ ((row as u64) << 32)) | 1;
         let lut_max = (TONE_LUT - 1) as f32;
         for col in 0..w {
-            let radiance = self.radiance(col, row);
+            let radiance = radiance(col);
             let dx = col as f32 + 0.5 - hw;
             let vignette = 1.0 - look.vignetting * (dx * dx + dy * dy) * inv_corner2;
             for ch in 0..3 {
@@ -168,12 +201,21 @@ impl Shot<'_> {
                 noise_state ^= noise_state << 13;
                 noise_state ^= noise_state >> 7;
                 noise_state ^= noise_state << 17;
-                let n = r.normals.sample(noise_state >> 20) as f32 * look.noise_sigma_dn;
+                let n = self.normals.sample(noise_state >> 20) as f32 * look.noise_sigma_dn;
                 out[col * 3 + ch] = ((tone + n).clamp(0.0, 255.0) + 0.5) as u8;
             }
         }
     }
+}
 
+/// One photo being rendered: what every pixel needs.
+struct Shot<'a> {
+    renderer: &'a PhotoRenderer,
+    pose: &'a CameraPose,
+    look: &'a PhotoLook,
+}
+
+impl Shot<'_> {
     /// The ray of pixel (`col`, `row`) in E.
     #[inline]
     fn ray_e(&self, col: usize, row: usize) -> Option<[f64; 3]> {
