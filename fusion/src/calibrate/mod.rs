@@ -1,9 +1,15 @@
-//! Range-model calibration (thesis experiment 1, DESIGN.md): images of one marker at known
-//! distances give (area, distance) pairs; the eight MATLAB curve families are fitted by least
-//! squares, ranked by MATLAB's RMSE, the best kept, and held-out pairs give the Gaussian noise
-//! model of its residual that the `[markers.range_model]` configuration carries.
+//! Calibration of the models the cart's measurements go through.
+//!
+//! Range-model calibration (thesis experiment 1, DESIGN.md; this module's items): images of one
+//! marker at known distances give (area, distance) pairs; the eight MATLAB curve families are
+//! fitted by least squares, ranked by MATLAB's RMSE, the best kept, and held-out pairs give the
+//! Gaussian noise model of its residual that the `[markers.range_model]` configuration carries.
+//!
+//! Camera intrinsics ([`intrinsics`]): photos of a chessboard or ChArUco board give a camera's
+//! lens, written as a camera description file.
 
 pub mod fit;
+pub mod intrinsics;
 pub mod models;
 pub mod report;
 pub mod samples;
