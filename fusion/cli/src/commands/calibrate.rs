@@ -7,6 +7,7 @@ use std::process::ExitCode;
 use anyhow::{bail, Context};
 use clap::{ArgGroup, Args, Subcommand};
 use config::ArucoDictionary;
+use fusion::calibrate::intrinsics::{self, BoardSpec};
 use fusion::calibrate::{self, report, Calibration, Model, RangeSample};
 
 /// `truthcart calibrate ...`
@@ -16,6 +17,41 @@ pub enum CalibrateCommand {
     /// distance = f(area)) to marker areas at known distances and rank them by MATLAB's RMSE,
     /// sqrt(SSE / (n - k)).
     Range(RangeArgs),
+    /// Camera intrinsics from photos of a calibration board: pinhole focal lengths, principal
+    /// point and OpenCV's k1 k2 p1 p2 k3 distortion, each with its standard deviation
+    /// (OpenCV's calibrateCameraExtended), the RMS reprojection error overall and per image,
+    /// and the images rejected with the reason.
+    ///
+    /// Chessboard corners are found with findChessboardCorners and refined with cornerSubPix
+    /// in a window of half the smallest square side in pixels (3 to 11 px half-size); ChArUco
+    /// corners with the aruco module's detectMarkers and interpolateCornersCharuco.
+    Intrinsics(IntrinsicsArgs),
+}
+
+/// `truthcart calibrate intrinsics`
+#[derive(Debug, Args)]
+pub struct IntrinsicsArgs {
+    /// Directory of board photos (png, jpg, jpeg, bmp, tif, tiff; read in file-name order, all
+    /// the same size).
+    #[arg(long)]
+    images: PathBuf,
+    /// The board: `chessboard:COLSxROWS:SQUARE_M` where COLSxROWS counts the INNER corners
+    /// (OpenCV's patternSize: a board of 10 x 7 squares is 9x6), or
+    /// `charuco:COLSxROWS:SQUARE_M:MARKER_M:DICT` where COLSxROWS counts the SQUARES (OpenCV's
+    /// CharucoBoard squaresX x squaresY) and DICT is the markers' dictionary (4x4_50 ...
+    /// 7x7_1000, aruco_original). Sides in metres (they scale the poses only, not the
+    /// intrinsics).
+    #[arg(long)]
+    board: BoardSpec,
+    /// Write the calibrated camera as a camera description file (TOML; what `truthcart
+    /// localize --camera` and `truthcart sim photos --camera` read).
+    #[arg(long, value_name = "FILE")]
+    camera_out: Option<PathBuf>,
+    /// Print `{"images_used","rms_px","fx","fy","cx","cy","k1","k2","p1","p2","k3",
+    /// "sigma":{"fx",..},"width","height","board","images":[..],"per_image_rms_px":[..],
+    /// "rejected":[{"image","reason"}]}` instead of the table.
+    #[arg(long)]
+    json: bool,
 }
 
 /// `truthcart calibrate range`
@@ -54,7 +90,30 @@ pub struct RangeArgs {
 pub fn run(cmd: CalibrateCommand) -> anyhow::Result<ExitCode> {
     match cmd {
         CalibrateCommand::Range(args) => range(args),
+        CalibrateCommand::Intrinsics(args) => intrinsics(args),
     }
+}
+
+fn intrinsics(args: IntrinsicsArgs) -> anyhow::Result<ExitCode> {
+    let calibration = intrinsics::calibrate_images(&args.images, &args.board)?;
+    let mut out = std::io::stdout().lock();
+    if args.json {
+        serde_json::to_writer(&mut out, &intrinsics::report::json_report(&calibration))?;
+        writeln!(out)?;
+    } else {
+        out.write_all(intrinsics::report::table(&calibration).as_bytes())?;
+    }
+    out.flush()?;
+    if let Some(path) = &args.camera_out {
+        let camera = rig::intrinsics_description(&calibration.lens);
+        camera.validate().map_err(|e| {
+            anyhow::anyhow!("the calibrated camera is not a valid description: {e}")
+        })?;
+        std::fs::write(path, camera.to_toml())
+            .with_context(|| format!("writing {}", path.display()))?;
+        eprintln!("wrote {}", path.display());
+    }
+    Ok(ExitCode::SUCCESS)
 }
 
 fn range(args: RangeArgs) -> anyhow::Result<ExitCode> {

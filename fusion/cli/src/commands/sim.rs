@@ -121,6 +121,44 @@ pub enum SimCommand {
         #[arg(long, default_value_t = 0)]
         threads: usize,
     },
+    /// Render calibration board images for a camera: the board at seeded placements that
+    /// cover the field of view (its centre aimed at each cell of a 3 x 3 grid over the image in
+    /// turn) at three distances and tilted 15 to 45 degrees, every pixel's ray cast through
+    /// the lens onto the board, with a camera's exposure, white balance and sensor noise.
+    /// Writes DIR/NNNN.png, DIR/boards.csv (each board's true pose in the camera frame) and
+    /// DIR/camera.toml (the true lens), for `truthcart calibrate intrinsics --images DIR`.
+    #[command(group(clap::ArgGroup::new("lens").required(true).args(["camera", "sensor"])))]
+    CalibrationImages {
+        /// The camera: a camera description file (TOML, or OpenCV FileStorage YAML / JSON), or
+        /// `phone` for the built-in phone.
+        #[arg(long)]
+        camera: Option<String>,
+        /// A Ladybug3 sensor of the cart configuration (s0..s5) at its calibrated size.
+        #[arg(long, value_parser = parse_sensor)]
+        sensor: Option<config::camera::SensorId>,
+        /// Cart configuration whose sensor intrinsics `--sensor` takes (default: the built-in
+        /// one).
+        #[arg(long, requires = "sensor")]
+        config: Option<PathBuf>,
+        /// The board, as `truthcart calibrate intrinsics --board` takes it:
+        /// `chessboard:COLSxROWS:SQUARE_M` (INNER corners) or
+        /// `charuco:COLSxROWS:SQUARE_M:MARKER_M:DICT` (squares; the simulator prints 6x6_250
+        /// markers only).
+        #[arg(long)]
+        board: fusion::calibrate::intrinsics::BoardSpec,
+        /// Output directory (created if needed).
+        #[arg(long)]
+        out: PathBuf,
+        /// How many images.
+        #[arg(long, default_value_t = 20)]
+        count: usize,
+        /// Seed of the placements, looks and noise: the same seed writes the same bytes.
+        #[arg(long, default_value_t = 1)]
+        seed: u64,
+        /// Rendering threads (0 = one per available core).
+        #[arg(long, default_value_t = 0)]
+        threads: usize,
+    },
     /// Draw seeded query poses along a simulated run's path, the localization benchmark's
     /// distribution (within 0.6 m of the cart's path, 1.0-1.9 m above the floor, heading within
     /// 60 deg of the path either way, pitch within 15 deg, roll within 5 deg, clear of walls),
@@ -328,6 +366,104 @@ fn sim_photos(
     Ok(ExitCode::SUCCESS)
 }
 
+/// The simulator's board for a calibration board specification.
+fn sim_board(
+    spec: &fusion::calibrate::intrinsics::BoardSpec,
+) -> anyhow::Result<photos::CalibrationBoard> {
+    use fusion::calibrate::intrinsics::BoardSpec;
+    let pattern = match *spec {
+        BoardSpec::Chessboard { cols, rows, .. } => photos::BoardPattern::Chessboard { cols, rows },
+        BoardSpec::Charuco {
+            squares_x,
+            squares_y,
+            marker_m,
+            dictionary,
+            ..
+        } => {
+            if dictionary != config::ArucoDictionary::D6x6_250 {
+                bail!(
+                    "--board {spec}: the simulator prints 6x6_250 markers only (the cart's \
+                     dictionary); use charuco:{squares_x}x{squares_y}:{}:{marker_m}:6x6_250",
+                    spec.square_m()
+                );
+            }
+            photos::BoardPattern::Charuco {
+                squares_x,
+                squares_y,
+                marker_m,
+            }
+        }
+    };
+    photos::CalibrationBoard::new(pattern, spec.square_m())
+        .with_context(|| format!("--board {spec}"))
+}
+
+#[allow(clippy::too_many_arguments)]
+fn sim_calibration_images(
+    camera: Option<&str>,
+    sensor: Option<config::camera::SensorId>,
+    config_path: Option<&Path>,
+    spec: &fusion::calibrate::intrinsics::BoardSpec,
+    out: &Path,
+    count: usize,
+    seed: u64,
+    threads: usize,
+) -> anyhow::Result<ExitCode> {
+    if count == 0 {
+        bail!("--count 0: ask for at least one image");
+    }
+    let camera = match (camera, sensor) {
+        (Some(c), _) => photo_camera(c)?,
+        (None, Some(id)) => {
+            let cart = match config_path {
+                Some(p) => super::load_config(p)?,
+                None => config::Config::default(),
+            };
+            rig::intrinsics_description(&rig::intrinsics_of(cart.camera.sensors.get(id)))
+        }
+        (None, None) => bail!("one of --camera or --sensor is required"),
+    };
+    let lens = rig::description_intrinsics(&camera);
+    let board = sim_board(spec)?;
+    let poses = photos::board_poses(
+        &lens,
+        &board,
+        count,
+        seed,
+        &photos::BoardPoseConfig::default(),
+    )
+    .with_context(|| format!("placing the board {spec}"))?;
+    let threads = match threads {
+        0 => std::thread::available_parallelism().map_or(1, |n| n.get()),
+        n => n,
+    };
+    let bar = ProgressBar::new(count as u64);
+    bar.set_style(
+        ProgressStyle::with_template("rendering {bar:40} {pos}/{len} images [{elapsed_precise}]")
+            .unwrap_or_else(|_| ProgressStyle::default_bar()),
+    );
+    let summary = photos::render_board_images(&lens, &board, &poses, out, seed, threads, |n| {
+        bar.set_position(n as u64)
+    })?;
+    bar.finish_and_clear();
+    let camera_toml = out.join(photos::CAMERA_TOML);
+    std::fs::write(&camera_toml, camera.to_toml())
+        .with_context(|| format!("writing {}", camera_toml.display()))?;
+    println!(
+        "wrote {} images {}x{} of {} to {} ({:.2} s per image on {threads} threads); the true lens \
+         is {}; calibrate with: truthcart calibrate intrinsics --images {} --board {spec}",
+        summary.photos,
+        camera.width,
+        camera.height,
+        spec.describe(),
+        out.display(),
+        summary.render_s_per_photo,
+        camera_toml.display(),
+        out.display()
+    );
+    Ok(ExitCode::SUCCESS)
+}
+
 fn sim_query_poses(run: &Path, count: usize, seed: u64, out: &Path) -> anyhow::Result<ExitCode> {
     if count == 0 {
         bail!("--count 0: ask for at least one pose");
@@ -436,6 +572,25 @@ pub fn run(cmd: SimCommand) -> anyhow::Result<ExitCode> {
             seed,
             threads,
         } => sim_photos(&run, &poses, &camera, &out, seed, threads),
+        SimCommand::CalibrationImages {
+            camera,
+            sensor,
+            config,
+            board,
+            out,
+            count,
+            seed,
+            threads,
+        } => sim_calibration_images(
+            camera.as_deref(),
+            sensor,
+            config.as_deref(),
+            &board,
+            &out,
+            count,
+            seed,
+            threads,
+        ),
         SimCommand::QueryPoses {
             run,
             count,
