@@ -9,7 +9,8 @@
 //!   `aruco::interpolateCornersCharuco` (a local homography from the neighbouring markers, then
 //!   its own `cornerSubPix` with a window limited by the distance to the markers, which sit
 //!   inside the squares), without a camera model; moved by the half pixel OpenCV's ChArUco
-//!   code adds, so that every corner is in the camera model's pixel convention.
+//!   code adds, so that every corner is in the camera model's pixel convention, and refined
+//!   again in a window that stays clear of the markers ([`charuco_refine_window_px`]).
 
 use opencv::aruco::{self, CharucoBoard, DetectorParameters, Dictionary};
 use opencv::calib3d;
@@ -38,8 +39,7 @@ pub struct BoardView {
     pub image_points: Vector<Point2f>,
     /// The same corners on the board (z = 0), metres, in OpenCV's board frame.
     pub object_points: Vector<Point3f>,
-    /// The chessboard corners' sub-pixel window half-size, pixels (`None` for ChArUco, which
-    /// chooses its own per corner).
+    /// The corners' sub-pixel window half-size, pixels.
     pub refine_window_px: Option<i32>,
 }
 
@@ -88,6 +88,9 @@ enum Finder {
         dictionary: Ptr<Dictionary>,
         parameters: Ptr<DetectorParameters>,
         object: Vector<Point3f>,
+        /// The white rim between a square's edge and its marker, as a share of the marker's
+        /// side: `(square - marker) / 2 / marker`.
+        rim_per_marker: f64,
     },
 }
 
@@ -151,6 +154,7 @@ impl BoardDetector {
                     dictionary,
                     parameters: DetectorParameters::create()?,
                     object,
+                    rim_per_marker: (square_m - marker_m) / 2.0 / marker_m,
                 }
             }
         };
@@ -197,6 +201,7 @@ impl BoardDetector {
                 dictionary,
                 parameters,
                 object,
+                rim_per_marker,
             } => {
                 let mut marker_corners = Vector::<Vector<Point2f>>::new();
                 let mut marker_ids = Vector::<i32>::new();
@@ -237,10 +242,34 @@ impl BoardDetector {
                 // and below where findChessboardCorners and the camera model put it (the
                 // top-left pixel's centre at 0, 0), which would move the principal point by as
                 // much. fusion/tests/calibration_boards.rs measures the shift on rendered boards.
-                let corners: Vector<Point2f> = corners
+                let mut corners: Vector<Point2f> = corners
                     .iter()
                     .map(|p| Point2f::new(p.x - 0.5, p.y - 0.5))
                     .collect();
+                // OpenCV's window is the distance to the nearest marker corner less 2 px, but
+                // the window is a box: diagonally that distance reaches past the marker's
+                // corner, and the marker's edges drag the chessboard corner (0.14 px RMS
+                // against 0.07 px for a chessboard, on rendered boards). Refined again in a box
+                // that stays inside the white rim around the markers, at its narrowest in this
+                // view (from the smallest marker side seen).
+                let smallest_marker_px = marker_corners
+                    .iter()
+                    .flat_map(|q| {
+                        let q: Vec<Point2f> = q.iter().collect();
+                        (0..q.len()).map(move |k| {
+                            let (a, b) = (q[k], q[(k + 1) % q.len()]);
+                            f64::from(a.x - b.x).hypot(f64::from(a.y - b.y))
+                        })
+                    })
+                    .fold(f64::INFINITY, f64::min);
+                let window = charuco_refine_window_px(smallest_marker_px * rim_per_marker);
+                imgproc::corner_sub_pix(
+                    gray,
+                    &mut corners,
+                    Size::new(window, window),
+                    Size::new(-1, -1),
+                    self.criteria,
+                )?;
                 let mut object_points = Vector::<Point3f>::with_capacity(ids.len());
                 for id in &ids {
                     let p = usize::try_from(id)
@@ -257,7 +286,7 @@ impl BoardDetector {
                 Ok(Detection::Found(BoardView {
                     image_points: corners,
                     object_points,
-                    refine_window_px: None,
+                    refine_window_px: Some(window),
                 }))
             }
         }
@@ -289,6 +318,17 @@ pub fn refine_window_px(corners: &[[f32; 2]], cols: usize, rows: usize) -> i32 {
     (half as i32).clamp(MIN_REFINE_WINDOW_PX, MAX_REFINE_WINDOW_PX)
 }
 
+/// The sub-pixel window half-size for ChArUco corners whose white rim (from the square's
+/// corner to the markers' corners, along each image axis) is `rim_px` wide: one pixel inside
+/// it, clamped to 2..=[`MAX_REFINE_WINDOW_PX`] (below 2 the fit sees too few gradients).
+pub fn charuco_refine_window_px(rim_px: f64) -> i32 {
+    let w = (rim_px - 1.0).floor();
+    if !w.is_finite() {
+        return 2;
+    }
+    (w as i32).clamp(2, MAX_REFINE_WINDOW_PX)
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
@@ -304,5 +344,9 @@ mod tests {
         assert_eq!(refine_window_px(&grid(20.0, 13.0), 3, 2), 6);
         assert_eq!(refine_window_px(&grid(80.0, 90.0), 3, 2), 11);
         assert_eq!(refine_window_px(&grid(4.0, 5.0), 3, 2), 3);
+        // ChArUco: one pixel inside the rim around the markers.
+        assert_eq!(charuco_refine_window_px(7.5), 6);
+        assert_eq!(charuco_refine_window_px(2.0), 2);
+        assert_eq!(charuco_refine_window_px(40.0), 11);
     }
 }

@@ -30,7 +30,9 @@ use opencv::imgcodecs;
 use opencv::prelude::*;
 
 pub use board::{BoardSpec, BoardSpecError};
-pub use detect::{refine_window_px, BoardDetector, BoardView, Detection, Miss};
+pub use detect::{
+    charuco_refine_window_px, refine_window_px, BoardDetector, BoardView, Detection, Miss,
+};
 
 /// File extensions read as images (compared without case).
 pub const IMAGE_EXTENSIONS: [&str; 6] = ["png", "jpg", "jpeg", "bmp", "tif", "tiff"];
