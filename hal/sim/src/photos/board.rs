@@ -9,9 +9,9 @@
 //!
 //! - [`CalibrationBoard`]: the layout, square by square and, for ChArUco, marker cell by cell,
 //!   as OpenCV 4.6 draws it (`CharucoBoard::draw`: the top-left square black, markers in the
-//!   white squares with ids 0, 1, ... row by row from the top; `fusion/tests/calibration_boards.rs`
-//!   compares the two drawings). The simulator prints OpenCV's DICT_6X6_250 only
-//!   ([`crate::aruco`]), so ChArUco boards carry 6x6_250 markers.
+//!   white squares with ids 0, 1, ... row by row from the top;
+//!   `fusion/tests/calibration_boards.rs` compares the two drawings). The simulator prints
+//!   OpenCV's DICT_6X6_250 only ([`crate::aruco`]), so ChArUco boards carry 6x6_250 markers.
 //! - [`board_poses`]: seeded placements that cover the field of view (the board's centre aimed
 //!   at each cell of a grid over the image in turn), at several distances (the board filling
 //!   different shares of the image) and tilts, every one wholly inside the image.
