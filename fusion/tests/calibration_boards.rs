@@ -3,6 +3,9 @@
 //! and the corners fusion's board detector finds in a rendered view are where the lens
 //! projects the board's true corners, with OpenCV's ids.
 
+// test code: a panic is the failure report (the helpers render and detect the test's views)
+#![allow(clippy::unwrap_used)]
+
 use fusion::calibrate::intrinsics::{BoardDetector, BoardSpec, Detection};
 use hal::intrinsics::Intrinsics;
 use opencv::aruco::{get_predefined_dictionary, CharucoBoard, PREDEFINED_DICTIONARY_NAME};
