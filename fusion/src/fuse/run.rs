@@ -393,19 +393,19 @@ impl FusionRun {
                 })
             })
             .collect();
-        let head = hal::ladybug::HeadModel::new(self.rig.sensors.clone());
-        let c = head.centre();
-        let pivot = crate::smoother::se2::Point2::new(c[0], c[1]);
+        let head = hal::ladybug::HeadModel::new(self.rig.sensors);
         let cal = crate::selfcal::calibrate(
             &mut self.graph,
-            &self.rig.sensors,
-            &increments,
-            &sightings,
-            (self.sigma_bearing_rad, self.sigma_range_m),
-            &self.marker_heights,
-            self.rig.platform_z_m,
-            self.camera_delay_s,
-            pivot,
+            &crate::selfcal::Evidence {
+                sensors: &self.rig.sensors,
+                increments: &increments,
+                sightings: &sightings,
+                sigma_bearing_rad: self.sigma_bearing_rad,
+                sigma_range_m: self.sigma_range_m,
+                marker_heights: &self.marker_heights,
+                platform_z_m: self.rig.platform_z_m,
+                prior_delay_s: self.camera_delay_s,
+            },
             &LmParams::default(),
         )?;
         match &cal.time_offset {

@@ -28,6 +28,11 @@ pub use time_offset::{TimeOffset, TimeOffsetError, YawTrack};
 /// correction is not applied): a centimetre and a fifth of a degree are where a geo-tag's
 /// error budget (DESIGN.md: 2 cm, 0.2 deg) would be spent on the mount alone.
 const HEAD_MAX_SIGMA_M: f64 = 0.01;
+/// A correction is applied only when it stands this many sigmas clear of zero: the
+/// configuration is the cart's best knowledge until the run says, beyond its own noise, that
+/// the truth differs (applying every estimate moved a correctly configured cart's tags by its
+/// estimates' noise: 1.53 -> 1.60 cm on the simulated 3-loop run).
+const SIGNIFICANT: f64 = 3.0;
 const HEAD_MAX_SIGMA_RAD: f64 = 0.2 * std::f64::consts::PI / 180.0;
 
 /// One measured marker sighting, as the self-calibration keeps it (every detection, not only
@@ -107,14 +112,23 @@ impl SelfCalibration {
     /// (when measured), in the offsets' convention.
     pub fn applied_correction(&self) -> hal::ladybug::RigidCorrection {
         let planar = self.applied_head();
-        let (droll, dpitch) = self
-            .tilt
-            .as_ref()
-            .map_or((0.0, 0.0), |t| (t.droll_rad, t.dpitch_rad));
+        let significant = |v: f64, sigma: f64| {
+            if v.abs() > SIGNIFICANT * sigma {
+                v
+            } else {
+                0.0
+            }
+        };
+        let (droll, dpitch) = self.tilt.as_ref().map_or((0.0, 0.0), |t| {
+            (
+                significant(t.droll_rad, t.sigma_roll_rad),
+                significant(t.dpitch_rad, t.sigma_pitch_rad),
+            )
+        });
         hal::ladybug::RigidCorrection {
             dx_m: planar.dx_m,
             dy_m: planar.dy_m,
-            dz_m: self.height.map_or(0.0, |h| h.dz_m),
+            dz_m: self.height.map_or(0.0, |h| significant(h.dz_m, h.sigma_m)),
             droll_deg: droll.to_degrees(),
             dpitch_deg: dpitch.to_degrees(),
             dyaw_deg: planar.dyaw_rad.to_degrees(),
@@ -150,22 +164,52 @@ fn corrected(
     }
 }
 
-/// The end-of-run self-calibration on a solved `graph`: `increments` stamped with the delay
-/// `prior_s`, the head's centre `pivot` (platform frame). Re-solves the graph with the
-/// corrected keyframes; the caller re-tags its frames with [`SelfCalibration::delay_change_s`]
-/// and [`SelfCalibration::applied_head`].
+/// What a run recorded that the self-calibration fits.
+#[derive(Debug, Clone, Copy)]
+pub struct Evidence<'a> {
+    /// The head as configured (lenses at the recorded size, extrinsics).
+    pub sensors: &'a [hal::ladybug::SensorModel],
+    /// The ceiling sensor's yaw increments, stamped with `prior_delay_s`.
+    pub increments: &'a [YawIncrement],
+    /// Every marker sighting, stamped with `prior_delay_s`.
+    pub sightings: &'a [TimedSighting],
+    /// Sigma of a sighting's bearing, radians.
+    pub sigma_bearing_rad: f64,
+    /// Sigma of a sighting's range, metres.
+    pub sigma_range_m: f64,
+    /// Surveyed marker heights in E, by id.
+    pub marker_heights: &'a std::collections::BTreeMap<u32, f64>,
+    /// Height of the platform origin above E's floor, metres.
+    pub platform_z_m: f64,
+    /// The delay the frames were stamped with, seconds.
+    pub prior_delay_s: f64,
+}
+
+/// The end-of-run self-calibration on a solved `graph` from the run's `evidence`. Re-solves
+/// the graph with the corrected keyframes; the caller re-tags its frames with
+/// [`SelfCalibration::delay_change_s`] and [`SelfCalibration::applied_correction`].
 pub fn calibrate(
     graph: &mut RunGraph,
-    sensors: &[hal::ladybug::SensorModel],
-    increments: &[YawIncrement],
-    sightings: &[TimedSighting],
-    sigmas: (f64, f64),
-    heights: &std::collections::BTreeMap<u32, f64>,
-    platform_z_m: f64,
-    prior_s: f64,
-    pivot: Point2,
+    evidence: &Evidence<'_>,
     params: &LmParams,
 ) -> Result<SelfCalibration, GraphError> {
+    let Evidence {
+        sensors,
+        increments,
+        sightings,
+        sigma_bearing_rad,
+        sigma_range_m,
+        marker_heights: heights,
+        platform_z_m,
+        prior_delay_s: prior_s,
+    } = *evidence;
+    let sigmas = (sigma_bearing_rad, sigma_range_m);
+    // The head's centre in the plane: the pivot of its planar correction.
+    let n = sensors.len().max(1) as f64;
+    let pivot = Point2::new(
+        sensors.iter().map(|s| s.t_p_s[0]).sum::<f64>() / n,
+        sensors.iter().map(|s| s.t_p_s[1]).sum::<f64>() / n,
+    );
     let poses =
         (0..graph.len() as u64).filter_map(|id| Some((graph.t_us(id)?, graph.pose(id)?.theta)));
     let track = YawTrack::new(poses);
@@ -218,12 +262,28 @@ pub fn calibrate(
                 let constrained = step.sigma.dx_m <= HEAD_MAX_SIGMA_M
                     && step.sigma.dy_m <= HEAD_MAX_SIGMA_M
                     && step.sigma.dyaw_rad <= HEAD_MAX_SIGMA_RAD;
-                total = total.then(&step.correction, &pivot);
+                // The head's translation in the plane is not the run's to tell: a cart that
+                // drives its loop one way sees every marker from the same side, and the
+                // trajectory (whose odometry may stretch a few millimetres per scan) slides to
+                // put the configured cameras on the markers. Measured on the simulated hallway:
+                // a true 20 mm forward offset came out -0.6 +- 4.1 mm (the geo-tags right all
+                // the same: the cameras are where the markers say), and with no offset at all
+                // the sideways one came out -7 to -20 mm at a 3 mm sigma. So only the yaw is
+                // applied from this fit; x and y are reported as not constrained (the
+                // target-based bench calibration is the tool for them).
+                let step_c = PlanarCorrection {
+                    dx_m: 0.0,
+                    dy_m: 0.0,
+                    ..step.correction
+                };
+                total = total.then(&step_c, &pivot);
                 head = Ok(HeadFit {
                     correction: total,
                     ..step
                 });
-                if !constrained {
+                let significant =
+                    step.correction.dyaw_rad.abs() > SIGNIFICANT * step.sigma.dyaw_rad;
+                if !constrained || (round == 0 && !significant) {
                     applied = false;
                     break;
                 }

@@ -77,7 +77,7 @@ fn calibrated_run(
     let mut n = 0u64;
     feed_run_dir(run, &mut fusion, |_, _| {
         n += 1;
-        if n % 4096 == 0 {
+        if n.is_multiple_of(4096) {
             bar.tick();
         }
     })
@@ -152,7 +152,9 @@ pub fn extrinsics(args: ExtrinsicsArgs) -> anyhow::Result<ExitCode> {
         None => Default::default(),
     };
     let height = cal.height;
-    let mut not_constrained = Vec::new();
+    // The run does not tell the head's translation in the plane (the trajectory takes it;
+    // fusion::selfcal): said, not printed.
+    let mut not_constrained = vec!["dx_m", "dy_m"];
     if height.is_none() {
         not_constrained.push("dz_m");
     }
@@ -163,14 +165,14 @@ pub fn extrinsics(args: ExtrinsicsArgs) -> anyhow::Result<ExitCode> {
     // surveyed heights); what it cannot is null.
     let report = json!({
         "head_correction": {
-            "dx_m": c.dx_m, "dy_m": c.dy_m, "dz_m": height.map(|h| h.dz_m),
+            "dx_m": null, "dy_m": null, "dz_m": height.map(|h| h.dz_m),
             "droll_deg": roll, "dpitch_deg": pitch, "dyaw_deg": c.dyaw_rad.to_degrees(),
         },
         "sigma": {
-            "dx_m": s.dx_m, "dy_m": s.dy_m, "dz_m": height.map(|h| h.sigma_m),
+            "dx_m": null, "dy_m": null, "dz_m": height.map(|h| h.sigma_m),
             "droll_deg": sigma_roll, "dpitch_deg": sigma_pitch, "dyaw_deg": s.dyaw_rad.to_degrees(),
         },
-        "constrained": cal.head_applied,
+        "applied": cal.head_applied,
         "not_constrained": not_constrained,
         "sightings": fit.sightings,
         "landmarks": fit.landmarks,
@@ -188,15 +190,8 @@ pub fn extrinsics(args: ExtrinsicsArgs) -> anyhow::Result<ExitCode> {
         )?;
         writeln!(
             out,
-            "  dx   {:+8.2} mm +- {:.2} mm",
-            c.dx_m * 1e3,
-            s.dx_m * 1e3
-        )?;
-        writeln!(
-            out,
-            "  dy   {:+8.2} mm +- {:.2} mm",
-            c.dy_m * 1e3,
-            s.dy_m * 1e3
+            "  dx, dy: not constrained: the trajectory takes a head offset in the plane (the \
+             geo-tags stay right; measure them on the bench)"
         )?;
         writeln!(
             out,
@@ -241,7 +236,8 @@ pub fn extrinsics(args: ExtrinsicsArgs) -> anyhow::Result<ExitCode> {
         if !cal.head_applied {
             writeln!(
                 out,
-                "  (a sigma is beyond the limits fusion applies a correction with: 1 cm, 0.2 deg)"
+                "  (not applied to the geo-tags: within 3 sigma of zero, or a sigma beyond 1 cm / \
+                 0.2 deg)"
             )?;
         }
     }
@@ -252,8 +248,8 @@ pub fn extrinsics(args: ExtrinsicsArgs) -> anyhow::Result<ExitCode> {
             path.clone()
         };
         let correction = RigidCorrection {
-            dx_m: c.dx_m,
-            dy_m: c.dy_m,
+            dx_m: 0.0,
+            dy_m: 0.0,
             dyaw_deg: c.dyaw_rad.to_degrees(),
             droll_deg: tilt.map_or(0.0, |t| t.droll_rad.to_degrees()),
             dpitch_deg: tilt.map_or(0.0, |t| t.dpitch_rad.to_degrees()),
