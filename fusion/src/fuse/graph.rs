@@ -100,24 +100,6 @@ struct PoseNode {
     covariance: Matrix3<f64>,
     /// The odometry alone from the start prior (for comparison).
     dead_reckoning: Pose2,
-    /// Where the odometry says the velocity changed during the step (fraction of the step,
-    /// the motion from the previous pose to there), when it did.
-    knot: Option<(f64, Pose2)>,
-}
-
-impl PoseNode {
-    /// The odometry's motion from the previous pose to fraction `f` of the step into this
-    /// one: one constant velocity, or two joined at the knot (beyond 0..1 the first or the
-    /// last extended).
-    fn motion_to(&self, f: f64) -> Pose2 {
-        match self.knot {
-            None => Pose2::exp(&(self.motion.log() * f)),
-            Some((kf, k)) if f <= kf => Pose2::exp(&(k.log() * (f / kf))),
-            Some((kf, k)) => k.compose(&Pose2::exp(
-                &(k.between(&self.motion).log() * ((f - kf) / (1.0 - kf))),
-            )),
-        }
-    }
 }
 
 /// The growing graph and its incremental smoother.
@@ -217,7 +199,6 @@ impl RunGraph {
                     motion: Pose2::identity(),
                     covariance: cov,
                     dead_reckoning: self.config.start,
-                    knot: None,
                 }
             }
             Some(prev) => {
@@ -239,10 +220,6 @@ impl RunGraph {
                     motion: step,
                     covariance: ad * prev.covariance * ad.transpose() + cov,
                     dead_reckoning: prev.dead_reckoning.compose(&step),
-                    knot: motion
-                        .and_then(|m| m.knot)
-                        .filter(|k| k.fraction > 0.0 && k.fraction < 1.0)
-                        .map(|k| (k.fraction, Pose2::new(k.x_m, k.y_m, k.theta_rad))),
                 }
             }
         };
@@ -435,20 +412,12 @@ impl RunGraph {
         } else {
             id.max(1)
         };
-        let step = &self.poses[step_idx];
-        let dt = step.t_us - self.poses[step_idx - 1].t_us;
+        let dt = self.poses[step_idx].t_us - self.poses[step_idx - 1].t_us;
         if dt <= 0.0 {
             return Pose2::identity();
         }
         let f = (t_us - t0) / dt;
-        if step_idx == id + 1 {
-            step.motion_to(f)
-        } else if step_idx == id {
-            // Back from the step's end: the whole step undone, then redone up to t_us.
-            step.motion.inverse().compose(&step.motion_to(1.0 + f))
-        } else {
-            Pose2::exp(&(step.motion.log() * f))
-        }
+        Pose2::exp(&(self.poses[step_idx].motion.log() * f))
     }
 
     /// The smoother's current estimate of pose `id` (the batch solution after `finish`).
@@ -505,16 +474,8 @@ impl RunGraph {
         let f = ((t_us - a.t_us) / (b.t_us - a.t_us)).clamp(0.0, 1.0);
         let pa = pose(i as u64 - 1)?;
         let pb = pose(i as u64)?;
-        let p = match b.knot {
-            None => pa.compose(&Pose2::exp(&(pa.between(&pb).log() * f))),
-            // The odometry's motion over the step, bent where the velocity changed, with the
-            // estimate's correction of the whole step spread along it.
-            Some(_) => {
-                let correction = b.motion.between(&pa.between(&pb));
-                pa.compose(&b.motion_to(f))
-                    .compose(&Pose2::exp(&(correction.log() * f)))
-            }
-        };
+        let xi = pa.between(&pb).log();
+        let p = pa.compose(&Pose2::exp(&(xi * f)));
         let cov = if f < 0.5 { a.covariance } else { b.covariance };
         Some((p, cov))
     }
@@ -570,80 +531,5 @@ impl RunGraph {
     /// Whether the batch pass has run.
     pub fn is_final(&self) -> bool {
         self.final_values.is_some()
-    }
-}
-
-#[cfg(test)]
-mod tests {
-    use super::*;
-    use crate::odometry::MotionKnot;
-    use nalgebra::{Isometry3, Vector3 as V3};
-
-    fn graph() -> RunGraph {
-        RunGraph::new(
-            GraphConfig {
-                start: Pose2::new(1.0, 2.0, 0.3),
-                start_sigmas: [0.01, 0.01, 0.01],
-                odometry_sigmas: [0.1, 0.1, 0.01],
-                odometry_sigma_floor: [0.0; 3],
-                landmark_prior_sigma_m: 0.01,
-                robust: None,
-                add_unknown: false,
-                isam: IsamParams::default(),
-            },
-            BTreeMap::new(),
-        )
-    }
-
-    fn motion(x: f64, y: f64, theta: f64) -> PlanarMotion {
-        PlanarMotion::from_relative(
-            &Isometry3::new(V3::new(x, y, 0.0), V3::new(0.0, 0.0, theta)),
-            &(nalgebra::Matrix6::identity() * 1e-4),
-        )
-    }
-
-    #[test]
-    fn poses_between_scans_follow_the_odometry_through_its_knot() {
-        // Straight for 60 ms, then turning: the step bends at its knot, and a frame at the
-        // knot is tagged with the knot's pose, not with the chord's.
-        let knot = Pose2::new(0.06, 0.0, 0.0);
-        let turn = Pose2::exp(&Vector3::new(0.04, 0.0, 0.02));
-        let step = knot.compose(&turn);
-        let mut bent = motion(step.x, step.y, step.theta);
-        bent.knot = Some(MotionKnot::new(
-            0.6,
-            &Isometry3::new(V3::new(0.06, 0.0, 0.0), V3::zeros()),
-        ));
-        let mut g = graph();
-        g.add_scan(0.0, None).expect("first");
-        g.add_scan(100_000.0, Some(&bent)).expect("second");
-        let start = Pose2::new(1.0, 2.0, 0.3);
-        for (t_us, expect) in [
-            (60_000.0, start.compose(&knot)),
-            (30_000.0, start.compose(&Pose2::new(0.03, 0.0, 0.0))),
-            (
-                80_000.0,
-                start
-                    .compose(&knot)
-                    .compose(&Pose2::exp(&(turn.log() * 0.5))),
-            ),
-        ] {
-            for p in [
-                g.pose_at(t_us).expect("inside").0,
-                g.odometry_pose_at(t_us).expect("inside"),
-            ] {
-                let d = p.between(&expect);
-                assert!(d.log().norm() < 1e-4, "at {t_us}: {p:?} vs {expect:?}");
-            }
-        }
-        // Without the knot the same step is one constant velocity: its chord.
-        let mut g = graph();
-        g.add_scan(0.0, None).expect("first");
-        g.add_scan(100_000.0, Some(&motion(step.x, step.y, step.theta)))
-            .expect("second");
-        let chord = start.compose(&Pose2::exp(&(step.log() * 0.6)));
-        let p = g.pose_at(60_000.0).expect("inside").0;
-        assert!(p.between(&chord).log().norm() < 1e-4);
-        assert!((p.theta - (start.theta)).abs() > 0.01);
     }
 }

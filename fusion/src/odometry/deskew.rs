@@ -64,66 +64,6 @@ pub fn deskew(points: &mut [Point3<f64>], times_s: &[f64], velocity: &Vector6<f6
     }
 }
 
-/// The sensor's motion during one scan, as the deskew takes it: the velocity twist `before`
-/// until `change_t_s`, then `after` until the scan's reference time (twists per second, body
-/// frame, `[v; omega]`; `change_t_s` relative to the reference time, so <= 0).
-///
-/// A constant velocity is the case `before == after`. A yaw rate that steps inside one scan
-/// (the cart enters or leaves a turn) is not: deskewed at any constant velocity, the points
-/// on one side of the step are turned the wrong way, up to the step times the scan period
-/// times the part of the scan on that side, and a robust registration then fits the larger
-/// part of the scan instead of its end.
-#[derive(Debug, Clone, Copy, PartialEq)]
-pub struct ScanMotion {
-    /// Velocity twist before the change, per second.
-    pub before: Vector6<f64>,
-    /// Velocity twist from the change to the reference time, per second: the sensor's
-    /// velocity at the end of the scan.
-    pub after: Vector6<f64>,
-    /// When the velocity changed, seconds relative to the reference time (<= 0).
-    pub change_t_s: f64,
-}
-
-impl ScanMotion {
-    /// A constant velocity over the whole scan.
-    pub fn constant(velocity: Vector6<f64>) -> ScanMotion {
-        ScanMotion {
-            before: velocity,
-            after: velocity,
-            change_t_s: 0.0,
-        }
-    }
-
-    /// The sensor pose at `t_s` (relative to the reference time) in the sensor frame at the
-    /// reference time: `T_ref^-1 T(t)`.
-    pub fn relative_pose(&self, t_s: f64) -> Isometry3<f64> {
-        if t_s >= self.change_t_s {
-            se3_exp(&(self.after * t_s))
-        } else {
-            se3_exp(&(self.after * self.change_t_s))
-                * se3_exp(&(self.before * (t_s - self.change_t_s)))
-        }
-    }
-}
-
-/// [`deskew`] under a [`ScanMotion`]: each point moved into the sensor frame at the reference
-/// time.
-pub fn deskew_motion(points: &mut [Point3<f64>], times_s: &[f64], motion: &ScanMotion) {
-    debug_assert_eq!(points.len(), times_s.len());
-    if motion.before == motion.after {
-        return deskew(points, times_s, &motion.after);
-    }
-    // Every point fired before the change shares the motion from the change to the end.
-    let tail = se3_exp(&(motion.after * motion.change_t_s));
-    for (p, &t) in points.iter_mut().zip(times_s) {
-        *p = if t >= motion.change_t_s {
-            se3_exp(&(motion.after * t)) * *p
-        } else {
-            tail * (se3_exp(&(motion.before * (t - motion.change_t_s))) * *p)
-        };
-    }
-}
-
 #[cfg(test)]
 mod tests {
     use super::*;
@@ -166,32 +106,5 @@ mod tests {
         for p in pts {
             assert!((p - world).norm() < 1e-12);
         }
-    }
-
-    #[test]
-    fn a_rate_step_inside_the_scan_is_undone_by_the_motion_with_it_not_by_any_one_velocity() {
-        // Straight at 1 m/s, then turning at 0.5 rad/s for the last 40 ms of a 100 ms scan.
-        let before = Vector6::new(1.0, 0.0, 0.0, 0.0, 0.0, 0.0);
-        let after = Vector6::new(1.0, 0.0, 0.0, 0.0, 0.0, 0.5);
-        let motion = ScanMotion {
-            before,
-            after,
-            change_t_s: -0.04,
-        };
-        let world = Point3::new(20.0, 3.0, 0.5);
-        let times: Vec<f64> = (0..=10).map(|i| -0.1 + 0.01 * i as f64).collect();
-        let measured: Vec<Point3<f64>> = times
-            .iter()
-            .map(|&t| motion.relative_pose(t).inverse() * world)
-            .collect();
-        let mut pts = measured.clone();
-        deskew_motion(&mut pts, &times, &motion);
-        assert!(pts.iter().all(|p| (p - world).norm() < 1e-9));
-        // The average velocity over the scan misplaces the points fired around the change.
-        let average = se3_log(&motion.relative_pose(-0.1).inverse()) / 0.1;
-        let mut pts = measured;
-        deskew(&mut pts, &times, &average);
-        let worst = pts.iter().map(|p| (p - world).norm()).fold(0.0, f64::max);
-        assert!(worst > 0.05, "{worst}");
     }
 }

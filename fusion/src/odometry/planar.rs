@@ -16,46 +16,6 @@ pub struct PlanarMotion {
     /// Covariance of (x, y, theta) in the tangent space of the motion (right perturbation,
     /// GTSAM's Pose2 convention), m^2, m rad, rad^2.
     pub covariance: [[f64; 3]; 3],
-    /// Where the velocity changed between the two poses (a turn began or ended), when it
-    /// did: the motion is then two constant velocities joined there, not one.
-    pub knot: Option<MotionKnot>,
-}
-
-/// The cart's pose where its velocity changed between two scan poses.
-#[derive(Debug, Clone, Copy, PartialEq)]
-pub struct MotionKnot {
-    /// When, as a fraction of the time from the earlier pose to the later one (0..1).
-    pub fraction: f64,
-    /// Forward displacement from the earlier pose, metres.
-    pub x_m: f64,
-    /// Leftward displacement from the earlier pose, metres.
-    pub y_m: f64,
-    /// Heading change from the earlier pose, radians, counter-clockwise.
-    pub theta_rad: f64,
-}
-
-impl MotionKnot {
-    /// The knot at `fraction` of the interval where the platform is at `pose` in the frame of
-    /// the interval's earlier pose (its planar part).
-    pub fn new(fraction: f64, pose: &Isometry3<f64>) -> MotionKnot {
-        let (x_m, y_m, theta_rad) = planar_parts(pose);
-        MotionKnot {
-            fraction,
-            x_m,
-            y_m,
-            theta_rad,
-        }
-    }
-}
-
-/// x, y and the heading of a 3D pose.
-fn planar_parts(pose: &Isometry3<f64>) -> (f64, f64, f64) {
-    let r = pose.rotation.to_rotation_matrix();
-    (
-        pose.translation.x,
-        pose.translation.y,
-        r[(1, 0)].atan2(r[(0, 0)]),
-    )
 }
 
 impl PlanarMotion {
@@ -64,7 +24,8 @@ impl PlanarMotion {
     /// `[rho; omega]` of the later pose. Roll, pitch and z are marginalised out (a sub-block
     /// of a Gaussian's covariance is its marginal).
     pub fn from_relative(delta: &Isometry3<f64>, covariance_body: &Matrix6<f64>) -> Self {
-        let (x_m, y_m, theta_rad) = planar_parts(delta);
+        let r = delta.rotation.to_rotation_matrix();
+        let theta_rad = r[(1, 0)].atan2(r[(0, 0)]);
         let idx = [0usize, 1, 5];
         let mut covariance = [[0.0; 3]; 3];
         for (a, &i) in idx.iter().enumerate() {
@@ -73,11 +34,10 @@ impl PlanarMotion {
             }
         }
         PlanarMotion {
-            x_m,
-            y_m,
+            x_m: delta.translation.x,
+            y_m: delta.translation.y,
             theta_rad,
             covariance,
-            knot: None,
         }
     }
 

@@ -108,27 +108,6 @@ pub struct Registration {
     pub iterations: usize,
     /// Per-direction information and the degeneracy flag, from the last iteration.
     pub degeneracy: Degeneracy,
-    /// The yaw-rate correction estimated with the pose (a [`YawRate`] registration), rad/s;
-    /// 0 otherwise.
-    pub yaw_rate_correction_radps: f64,
-}
-
-/// The yaw rate during the scan as a seventh unknown of the registration.
-///
-/// The source points were deskewed with some motion; a yaw-rate error `dw` of that motion
-/// from a time `t_c` to the scan's end turns a point fired at `t` (both relative to the
-/// end, so <= 0) by `dw * max(t, t_c)` about the sensor's z axis: points fired after
-/// `t_c` by their own lag, points fired before it all by the lag of `t_c`. Estimating `dw`
-/// with the pose takes the rate from the scan itself (how the points of different firing
-/// times fit the map): after a change inside the scan, the rate is measured, not guessed
-/// from two pose estimates that straddle the change.
-#[derive(Debug, Clone, Copy)]
-pub struct YawRate<'a> {
-    /// Per source point, `max(t, t_c)`, seconds (<= 0).
-    pub lags_s: &'a [f64],
-    /// Information of a prior that holds `dw` at 0, in the Hessian's units (weight times
-    /// m^2 s^2): a regulariser for a scan whose firing times say nothing about the rate.
-    pub prior_information: f64,
 }
 
 /// Geman-McClure weight of a squared residual, for a kernel of scale `c` metres.
@@ -159,31 +138,6 @@ pub fn register_frame(
     kernel_scale_m: f64,
     config: &RegistrationConfig,
 ) -> Registration {
-    register_with_yaw_rate(
-        source,
-        map,
-        initial,
-        None,
-        max_correspondence_m,
-        kernel_scale_m,
-        config,
-    )
-}
-
-/// [`register_frame`] that also estimates a yaw-rate correction of the deskew when `rate` is
-/// given ([`YawRate`]; `rate.lags_s` has one lag per source point). The rate is eliminated
-/// from the normal equations before the degeneracy analysis, so the reported Hessian is the
-/// pose's information with the rate unknown (its Schur complement).
-pub fn register_with_yaw_rate(
-    source: &[Point3<f64>],
-    map: &VoxelMap,
-    initial: Isometry3<f64>,
-    rate: Option<YawRate<'_>>,
-    max_correspondence_m: f64,
-    kernel_scale_m: f64,
-    config: &RegistrationConfig,
-) -> Registration {
-    debug_assert!(rate.is_none_or(|r| r.lags_s.len() == source.len()));
     let gate2 = max_correspondence_m * max_correspondence_m;
     let c2 = kernel_scale_m * kernel_scale_m;
     let lever = config.rotation_lever_m;
@@ -197,17 +151,10 @@ pub fn register_with_yaw_rate(
         planar_correspondences: 0,
         iterations: 0,
         degeneracy: Degeneracy::default(),
-        yaw_rate_correction_radps: 0.0,
     };
-    let mut dw = 0.0;
-    let max_lag_s = rate.map_or(0.0, |r| r.lags_s.iter().fold(0.0f64, |m, l| m.max(-l)));
     for iteration in 0..config.max_iterations {
         let mut h = Matrix6::<f64>::zeros();
         let mut g = Vector6::<f64>::zeros();
-        // The rate's column: its cross terms with the pose, its own information, its gradient.
-        let mut hw = Vector6::<f64>::zeros();
-        let mut hww = 0.0;
-        let mut gw = 0.0;
         let mut wr2 = 0.0;
         let mut wsum = 0.0;
         let mut matched = 0;
@@ -215,15 +162,7 @@ pub fn register_with_yaw_rate(
         // Residuals are formed in the world and rotated into the sensor frame, where the
         // Jacobians are plain and the eigen-directions mean "forward", "left", "yaw".
         let rt = pose.rotation.inverse();
-        for (k, p) in source.iter().enumerate() {
-            let lag = rate.map_or(0.0, |r| r.lags_s[k]);
-            let turned;
-            let p = if lag != 0.0 && dw != 0.0 {
-                turned = UnitQuaternion::from_scaled_axis(Vector3::z() * (dw * lag)) * p;
-                &turned
-            } else {
-                p
-            };
+        for p in source {
             let pw = pose * p;
             let Some(nb) = map.nearest(&pw) else {
                 continue;
@@ -240,11 +179,6 @@ pub fn register_with_yaw_rate(
                     let w = geman_mcclure(r * r, c2);
                     h += (j * j.transpose()) * w;
                     g += j * (w * r);
-                    // Turning the point about z by dw * lag is a yaw perturbation times lag.
-                    let jw = lag * j[5];
-                    hw += j * (w * jw);
-                    hww += w * jw * jw;
-                    gw += w * jw * r;
                     wr2 += w * r * r;
                     wsum += w;
                 }
@@ -255,10 +189,6 @@ pub fn register_with_yaw_rate(
                         let j = row(&p.coords, &Vector3::ith(axis, 1.0));
                         h += (j * j.transpose()) * w;
                         g += j * (w * ri);
-                        let jw = lag * j[5];
-                        hw += j * (w * jw);
-                        hww += w * jw * jw;
-                        gw += w * jw * ri;
                     }
                     wr2 += w * r.norm_squared();
                     wsum += 3.0 * w;
@@ -266,16 +196,6 @@ pub fn register_with_yaw_rate(
                 None => matched -= 1,
             }
         }
-        // With the rate unknown, it is eliminated first (Schur complement): the pose's
-        // normal equations with the rate at its best for every pose.
-        let (h, g, rate_info, rate_grad) = match rate {
-            Some(r) => {
-                let d = hww + r.prior_information;
-                let gw = gw + r.prior_information * dw;
-                (h - hw * hw.transpose() / d, g - hw * (gw / d), d, gw)
-            }
-            None => (h, g, 1.0, 0.0),
-        };
         // Solve H dx = -g in coordinates where all six are metres, keeping only the
         // eigen-directions the scene constrains.
         let hs = Matrix6::from_diagonal(&scale) * h * Matrix6::from_diagonal(&scale);
@@ -298,12 +218,6 @@ pub fn register_with_yaw_rate(
             dxs -= v * (v.dot(&gs) / lambda);
         }
         let dx = dxs.component_mul(&scale);
-        let ddw = if rate.is_some() {
-            -(rate_grad + hw.dot(&dx)) / rate_info
-        } else {
-            0.0
-        };
-        dw += ddw;
         let mut eigenvalues = [0.0; 6];
         for (k, &i) in order.iter().enumerate() {
             eigenvalues[k] = eig.eigenvalues[i].max(0.0);
@@ -332,10 +246,8 @@ pub fn register_with_yaw_rate(
                 degenerate_directions: degenerate,
                 planar_degenerate,
             },
-            yaw_rate_correction_radps: dw,
         };
-        // The rate's step counts as the rotation it makes over the longest lag.
-        if dx.norm() < config.convergence && (ddw * max_lag_s).abs() < config.convergence {
+        if dx.norm() < config.convergence {
             break;
         }
     }
@@ -477,47 +389,5 @@ mod tests {
         // x stays at the prior's 0.25; y is recovered from the walls.
         assert!((reg.pose.translation.x - 0.25).abs() < 2e-3, "{}", reg.pose);
         assert!((reg.pose.translation.y - 0.05).abs() < 5e-3, "{}", reg.pose);
-    }
-
-    #[test]
-    fn a_yaw_rate_during_the_scan_is_estimated_with_the_pose() {
-        // The room seen by a sensor turning at 0.5 rad/s during a 0.1 s sweep, its points
-        // taken as measured (not deskewed): each is turned by the rate times its lag behind
-        // the scan's end.
-        let world = room();
-        let map = map_of(&world);
-        let truth = Isometry3::new(Vector3::new(0.2, -0.1, 0.0), Vector3::new(0.0, 0.0, 0.05));
-        let (rate, sweep_s) = (0.5, 0.1);
-        let (mut source, mut lags) = (Vec::new(), Vec::new());
-        for p in super::super::voxel::voxel_downsample(&world, 0.3) {
-            let at_end = truth.inverse() * p;
-            let lag = -sweep_s * (at_end.y.atan2(at_end.x) + std::f64::consts::PI)
-                / std::f64::consts::TAU;
-            source.push(UnitQuaternion::from_scaled_axis(Vector3::z() * (-rate * lag)) * at_end);
-            lags.push(lag);
-        }
-        let config = RegistrationConfig::default();
-        let rigid = register_frame(&source, &map, Isometry3::identity(), 1.0, 0.3, &config);
-        let joint = register_with_yaw_rate(
-            &source,
-            &map,
-            Isometry3::identity(),
-            Some(YawRate {
-                lags_s: &lags,
-                prior_information: 1e-6,
-            }),
-            1.0,
-            0.3,
-            &config,
-        );
-        let angle = |r: &Registration| (truth.inverse() * r.pose).rotation.angle().to_degrees();
-        assert!(angle(&rigid) > 1.0, "{}", angle(&rigid));
-        assert!(angle(&joint) < 0.1, "{}", angle(&joint));
-        assert!(
-            (joint.yaw_rate_correction_radps - rate).abs() < 0.02,
-            "{}",
-            joint.yaw_rate_correction_radps
-        );
-        assert!((truth.inverse() * joint.pose).translation.vector.norm() < 5e-3);
     }
 }
