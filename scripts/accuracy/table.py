@@ -48,8 +48,9 @@ def main():
             ("online geo-tags: orientation RMSE / max", f"{online['heading_rmse_deg']:.3f} / {online['heading_max_deg']:.3f} deg"),
             ("landmark RMSE", f"{summary['truth']['landmark_rmse_m']*100:.2f} cm"),
             ("camera delay: measured (sigma) / true", "not constrained" if "delay_s" not in t else f"{t['delay_s']*1e3:.2f} ({t['sigma_s']*1e3:.2f}) / {true_delay*1e3:.2f} ms"),
-            ("head dx: measured (sigma) / true", f"{h['correction']['dx_m']*1e3:+.1f} ({h['sigma']['dx_m']*1e3:.1f}) / {head.get('dx_m', 0.0)*1e3:+.1f} mm" if "correction" in h else "not constrained"),
-            ("head dy: measured (sigma) / true", f"{h['correction']['dy_m']*1e3:+.1f} ({h['sigma']['dy_m']*1e3:.1f}) / {head.get('dy_m', 0.0)*1e3:+.1f} mm" if "correction" in h else "not constrained"),
+            # The run does not tell the head's translation in the plane (fusion::selfcal).
+            ("head dx: measured / true", f"not measured / {head.get('dx_m', 0.0)*1e3:+.1f} mm"),
+            ("head dy: measured / true", f"not measured / {head.get('dy_m', 0.0)*1e3:+.1f} mm"),
             ("head dyaw seen by s1, relative to the LIDAR: measured (sigma) / true", f"{deg(h['correction']['dyaw_rad']):+.3f} ({deg(h['sigma']['dyaw_rad']):.3f}) / {true_yaw:+.3f} deg" if "correction" in h else "not constrained"),
             ("head droll: measured (sigma) / true", f"{deg(tilt['droll_rad']):+.3f} ({deg(tilt['sigma_roll_rad']):.3f}) / {head.get('droll_deg', 0.0):+.3f} deg" if "droll_rad" in tilt else "not constrained"),
             ("head dpitch: measured (sigma) / true", f"{deg(tilt['dpitch_rad']):+.3f} ({deg(tilt['sigma_pitch_rad']):.3f}) / {head.get('dpitch_deg', 0.0):+.3f} deg" if "dpitch_rad" in tilt else "not constrained"),
