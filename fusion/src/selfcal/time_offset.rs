@@ -347,6 +347,51 @@ mod tests {
     }
 
     #[test]
+    fn noisy_scans_at_a_fixed_phase_do_not_pull_the_delay() {
+        // The trap the smoothing is for: LIDAR poses with 0.5 mrad of yaw noise each, camera
+        // frames at the scans' rate and a fixed phase against them (as on the cart), eased
+        // turns. Read between noisy samples, the track's noise depends on the phase, and an
+        // unsmoothed fit was pulled several milliseconds towards the frames-between-scans
+        // shift (this test failed without `smooth`).
+        let mut seed = 11u64;
+        let mut gauss = move || {
+            (0..12)
+                .map(|_| {
+                    seed = seed
+                        .wrapping_mul(6364136223846793005)
+                        .wrapping_add(1442695040888963407);
+                    (seed >> 11) as f64 / (1u64 << 53) as f64
+                })
+                .sum::<f64>()
+                - 6.0
+        };
+        let extra = 0.027;
+        let mut errors = Vec::new();
+        for _ in 0..4 {
+            let track = YawTrack::new((0..420).map(|i| {
+                let t = i as f64 * 0.1;
+                (t * 1e6, yaw_true(t) + 5e-4 * gauss())
+            }));
+            let incs: Vec<_> = (0..400)
+                .map(|k| {
+                    let t0 = 0.33 + k as f64 * 0.1;
+                    let t1 = t0 + 0.1;
+                    YawIncrement {
+                        t0_us: t0 * 1e6,
+                        t1_us: t1 * 1e6,
+                        yaw_rad: yaw_true(t1 - extra) - yaw_true(t0 - extra) + 2e-4 * gauss(),
+                        inliers: 100,
+                    }
+                })
+                .collect();
+            let t = estimate(&incs, &track, 0.0).expect("estimate");
+            errors.push(t.delay_s - extra);
+        }
+        let mean = errors.iter().sum::<f64>() / errors.len() as f64;
+        assert!(mean.abs() < 1e-3, "mean error {mean} s over {errors:?}");
+    }
+
+    #[test]
     fn a_straight_run_is_reported_unconstrained() {
         let track = YawTrack::new((0..400).map(|i| (i as f64 * 1e5, 0.3)));
         let incs: Vec<_> = (0..300)

@@ -5,7 +5,7 @@
 //! why the run does not constrain it.
 
 use std::io::Write;
-use std::path::{Path, PathBuf};
+use std::path::PathBuf;
 use std::process::ExitCode;
 
 use anyhow::{bail, Context};
@@ -17,9 +17,9 @@ use fusion::selfcal::SelfCalibration;
 use hal::ladybug::RigidCorrection;
 use serde_json::json;
 
-/// `truthcart calibrate time-offset`
+/// The recorded run both commands fuse.
 #[derive(Debug, Args)]
-pub struct TimeOffsetArgs {
+pub struct RunArgs {
     /// The recorded run directory (its lidar.pcap, camera/ and run.toml).
     pub run: PathBuf,
     /// The cart configuration (default: the run's run.toml).
@@ -28,6 +28,14 @@ pub struct TimeOffsetArgs {
     /// The landmark survey (overrides markers.landmarks).
     #[arg(long)]
     pub survey: Option<PathBuf>,
+}
+
+/// `truthcart calibrate time-offset`
+#[derive(Debug, Args)]
+pub struct TimeOffsetArgs {
+    /// The run.
+    #[command(flatten)]
+    pub run: RunArgs,
     /// Print `{"delay_s":D,"sigma_s":S,"prior_s":P,"increments":N,"residual_rad":R}` (or
     /// `{"not_constrained":REASON}`) instead of a sentence.
     #[arg(long)]
@@ -37,14 +45,9 @@ pub struct TimeOffsetArgs {
 /// `truthcart calibrate extrinsics`
 #[derive(Debug, Args)]
 pub struct ExtrinsicsArgs {
-    /// The recorded run directory.
-    pub run: PathBuf,
-    /// The cart configuration (default: the run's run.toml).
-    #[arg(long)]
-    pub config: Option<PathBuf>,
-    /// The landmark survey (overrides markers.landmarks).
-    #[arg(long)]
-    pub survey: Option<PathBuf>,
+    /// The run.
+    #[command(flatten)]
+    pub run: RunArgs,
     /// Print the head correction and its sigmas as JSON instead of a table.
     #[arg(long)]
     pub json: bool,
@@ -56,12 +59,10 @@ pub struct ExtrinsicsArgs {
 
 /// Runs the fusion over `run` with the self-calibration on; returns the configuration and the
 /// finished run.
-fn calibrated_run(
-    run: &Path,
-    config: Option<&Path>,
-    survey: Option<&Path>,
-) -> anyhow::Result<(config::Config, FusionRun)> {
-    let (cfg, mut setup) = super::fuse::configured_setup(config, Some(run), survey)?;
+fn calibrated_run(args: &RunArgs) -> anyhow::Result<(config::Config, FusionRun)> {
+    let run = args.run.as_path();
+    let (cfg, mut setup) =
+        super::fuse::configured_setup(args.config.as_deref(), Some(run), args.survey.as_deref())?;
     setup.fuse.self_calibrate = true;
     setup.fuse.batch_after_run = true;
     if setup.fuse.ceiling.is_none() {
@@ -95,7 +96,7 @@ fn self_calibration(fusion: &FusionRun) -> anyhow::Result<&SelfCalibration> {
 
 /// `calibrate time-offset`.
 pub fn time_offset(args: TimeOffsetArgs) -> anyhow::Result<ExitCode> {
-    let (_, fusion) = calibrated_run(&args.run, args.config.as_deref(), args.survey.as_deref())?;
+    let (_, fusion) = calibrated_run(&args.run)?;
     let cal = self_calibration(&fusion)?;
     let mut out = std::io::stdout().lock();
     if args.json {
@@ -124,8 +125,7 @@ pub fn time_offset(args: TimeOffsetArgs) -> anyhow::Result<ExitCode> {
 
 /// `calibrate extrinsics RUN_DIR`.
 pub fn extrinsics(args: ExtrinsicsArgs) -> anyhow::Result<ExitCode> {
-    let (mut cfg, fusion) =
-        calibrated_run(&args.run, args.config.as_deref(), args.survey.as_deref())?;
+    let (mut cfg, fusion) = calibrated_run(&args.run)?;
     let cal = self_calibration(&fusion)?;
     let mut out = std::io::stdout().lock();
     let fit = match &cal.head {
@@ -243,7 +243,7 @@ pub fn extrinsics(args: ExtrinsicsArgs) -> anyhow::Result<ExitCode> {
     }
     if let Some(path) = &args.write_config {
         let path = if path.as_os_str().is_empty() {
-            args.run.join("calibrated.toml")
+            args.run.run.join("calibrated.toml")
         } else {
             path.clone()
         };
