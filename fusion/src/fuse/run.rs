@@ -365,18 +365,22 @@ impl FusionRun {
     /// the delay and the head's mount measured, the graph re-solved with them, and the delay
     /// and the head the final tags use updated.
     fn run_self_calibration(&mut self) -> Result<(), FuseError> {
+        // Every frame's exposure with the final clock fits, once (increments and sightings
+        // share their frames).
+        let exposure: Vec<Option<f64>> = (0..self.frames.len())
+            .map(|i| {
+                let r = &self.frames[i];
+                self.exposure_us(self.frame_fit_ns(i), r.cycle_s, r.len)
+            })
+            .collect();
+        let at = |f: u64| exposure.get(f as usize).copied().flatten();
         let increments: Vec<crate::selfcal::YawIncrement> = self
             .yaw_increments
             .iter()
             .filter_map(|&(f0, f1, inc)| {
-                let t = |f: u64| {
-                    let i = f as usize;
-                    let r = self.frames.get(i)?;
-                    self.exposure_us(self.frame_fit_ns(i), r.cycle_s, r.len)
-                };
                 Some(crate::selfcal::YawIncrement {
-                    t0_us: t(f0)?,
-                    t1_us: t(f1)?,
+                    t0_us: at(f0)?,
+                    t1_us: at(f1)?,
                     ..inc
                 })
             })
@@ -385,10 +389,8 @@ impl FusionRun {
             .sightings
             .iter()
             .filter_map(|s| {
-                let i = s.frame_id as usize;
-                let r = self.frames.get(i)?;
                 Some(crate::selfcal::TimedSighting {
-                    t_us: self.exposure_us(self.frame_fit_ns(i), r.cycle_s, r.len)?,
+                    t_us: at(s.frame_id)?,
                     sighting: *s,
                 })
             })

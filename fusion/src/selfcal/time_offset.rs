@@ -293,15 +293,10 @@ mod tests {
         yaw
     }
 
-    fn scene(true_extra_s: f64, noise: f64) -> (Vec<YawIncrement>, YawTrack) {
-        // LIDAR poses at 10 Hz, camera frames at ~10 Hz on another phase.
-        let track = YawTrack::new((0..400).map(|i| {
-            let t = i as f64 * 0.1;
-            (t * 1e6, crate::smoother::se2::wrap_angle(yaw_true(t)))
-        }));
-        let mut seed = 7u64;
-        let mut gauss = || {
-            // Sum of uniforms: a plain approximate normal, enough for a test.
+    /// Seeded draws of a plain approximate normal (a sum of twelve uniforms), enough for a test.
+    fn normal(seed: u64) -> impl FnMut() -> f64 {
+        let mut seed = seed;
+        move || {
             (0..12)
                 .map(|_| {
                     seed = seed
@@ -311,7 +306,16 @@ mod tests {
                 })
                 .sum::<f64>()
                 - 6.0
-        };
+        }
+    }
+
+    fn scene(true_extra_s: f64, noise: f64) -> (Vec<YawIncrement>, YawTrack) {
+        // LIDAR poses at 10 Hz, camera frames at ~10 Hz on another phase.
+        let track = YawTrack::new((0..400).map(|i| {
+            let t = i as f64 * 0.1;
+            (t * 1e6, crate::smoother::se2::wrap_angle(yaw_true(t)))
+        }));
+        let mut gauss = normal(7);
         let incs = (0..380)
             .map(|k| {
                 let t0 = 0.3 + k as f64 * 0.1003;
@@ -353,18 +357,7 @@ mod tests {
         // turns. Read between noisy samples, the track's noise depends on the phase, and an
         // unsmoothed fit was pulled several milliseconds towards the frames-between-scans
         // shift (this test failed without `smooth`).
-        let mut seed = 11u64;
-        let mut gauss = move || {
-            (0..12)
-                .map(|_| {
-                    seed = seed
-                        .wrapping_mul(6364136223846793005)
-                        .wrapping_add(1442695040888963407);
-                    (seed >> 11) as f64 / (1u64 << 53) as f64
-                })
-                .sum::<f64>()
-                - 6.0
-        };
+        let mut gauss = normal(11);
         let extra = 0.027;
         let mut errors = Vec::new();
         for _ in 0..4 {

@@ -342,15 +342,8 @@ fn sim_photos(
     let world = World::load(truth.world_toml())?;
     let poses = ::sim::truth::read_camera_poses_tum(poses)?;
     let lens = rig::description_intrinsics(&camera);
-    let threads = match threads {
-        0 => std::thread::available_parallelism().map_or(1, |n| n.get()),
-        n => n,
-    };
-    let bar = ProgressBar::new(poses.len() as u64);
-    bar.set_style(
-        ProgressStyle::with_template("rendering {bar:40} {pos}/{len} photos [{elapsed_precise}]")
-            .unwrap_or_else(|_| ProgressStyle::default_bar()),
-    );
+    let threads = worker_threads(threads);
+    let bar = rendering_bar(poses.len(), "photos");
     let summary = photos::render_photos(&world, &lens, &poses, out, seed, threads, |n| {
         bar.set_position(n as u64)
     })?;
@@ -438,15 +431,8 @@ fn sim_calibration_images(
         &photos::BoardPoseConfig::default(),
     )
     .with_context(|| format!("placing the board {spec}"))?;
-    let threads = match threads {
-        0 => std::thread::available_parallelism().map_or(1, |n| n.get()),
-        n => n,
-    };
-    let bar = ProgressBar::new(count as u64);
-    bar.set_style(
-        ProgressStyle::with_template("rendering {bar:40} {pos}/{len} images [{elapsed_precise}]")
-            .unwrap_or_else(|_| ProgressStyle::default_bar()),
-    );
+    let threads = worker_threads(threads);
+    let bar = rendering_bar(count, "images");
     let summary = photos::render_board_images(&lens, &board, &poses, out, seed, threads, |n| {
         bar.set_position(n as u64)
     })?;
@@ -480,6 +466,26 @@ fn sim_query_poses(run: &Path, count: usize, seed: u64, out: &Path) -> anyhow::R
     std::fs::write(out, text).with_context(|| format!("writing {}", out.display()))?;
     println!("wrote {} query poses to {}", poses.len(), out.display());
     Ok(ExitCode::SUCCESS)
+}
+
+/// `0` = one rendering thread per available core.
+fn worker_threads(threads: usize) -> usize {
+    match threads {
+        0 => std::thread::available_parallelism().map_or(1, |n| n.get()),
+        n => n,
+    }
+}
+
+/// The progress bar of a rendered set of `len` `what`s.
+fn rendering_bar(len: usize, what: &str) -> ProgressBar {
+    let bar = ProgressBar::new(len as u64);
+    bar.set_style(
+        ProgressStyle::with_template(&format!(
+            "rendering {{bar:40}} {{pos}}/{{len}} {what} [{{elapsed_precise}}]"
+        ))
+        .unwrap_or_else(|_| ProgressStyle::default_bar()),
+    );
+    bar
 }
 
 /// Runs a `truthcart sim` subcommand.

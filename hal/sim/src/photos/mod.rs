@@ -150,25 +150,13 @@ pub fn render_photos(
     threads: usize,
     mut progress: impl FnMut(usize),
 ) -> Result<PhotoSetSummary, PhotoError> {
-    let start = Instant::now();
-    if poses.is_empty() {
-        return Err(PhotoError::NoPoses);
-    }
+    // The lens is checked before a renderer is built on it (render_set checks it again).
     check_lens(lens)?;
-    std::fs::create_dir_all(out).map_err(|source| PhotoError::Io {
-        path: out.to_owned(),
-        source,
-    })?;
     let renderer = PhotoRenderer::new(world, *lens).with_threads(threads);
-    let mut render_s = 0.0;
-    for (i, pose) in poses.iter().enumerate() {
+    let summary = render_set(lens, poses.len(), out, &mut progress, |i, _| {
         let (look_seed, noise_seed) = photo_seeds(seed, i);
-        let t = Instant::now();
-        let rgb = renderer.render(pose, &PhotoLook::seeded(look_seed), noise_seed);
-        render_s += t.elapsed().as_secs_f64();
-        write_png(&out.join(photo_file_name(i)), lens.width, lens.height, &rgb)?;
-        progress(i + 1);
-    }
+        Ok(renderer.render(&poses[i], &PhotoLook::seeded(look_seed), noise_seed))
+    })?;
     let truth = out.join(TRUTH_TUM);
     let io = |source| PhotoError::Io {
         path: truth.clone(),
@@ -177,9 +165,40 @@ pub fn render_photos(
     let mut w = BufWriter::new(std::fs::File::create(&truth).map_err(io)?);
     write_camera_poses_tum(&mut w, poses).map_err(io)?;
     std::io::Write::flush(&mut w).map_err(io)?;
+    Ok(summary)
+}
+
+/// The loop both image sets share: check the lens, create `out`, render image `i` of `count`
+/// with `render(i, its file name)` and write it as `NNNN.png`, timing the rendering alone and
+/// calling `progress` after each.
+fn render_set(
+    lens: &Intrinsics,
+    count: usize,
+    out: &Path,
+    progress: &mut impl FnMut(usize),
+    mut render: impl FnMut(usize, &str) -> Result<Vec<u8>, PhotoError>,
+) -> Result<PhotoSetSummary, PhotoError> {
+    let start = Instant::now();
+    if count == 0 {
+        return Err(PhotoError::NoPoses);
+    }
+    check_lens(lens)?;
+    std::fs::create_dir_all(out).map_err(|source| PhotoError::Io {
+        path: out.to_owned(),
+        source,
+    })?;
+    let mut render_s = 0.0;
+    for i in 0..count {
+        let name = photo_file_name(i);
+        let t = Instant::now();
+        let rgb = render(i, &name)?;
+        render_s += t.elapsed().as_secs_f64();
+        write_png(&out.join(&name), lens.width, lens.height, &rgb)?;
+        progress(i + 1);
+    }
     Ok(PhotoSetSummary {
-        photos: poses.len(),
-        render_s_per_photo: render_s / poses.len() as f64,
+        photos: count,
+        render_s_per_photo: render_s / count as f64,
         wall_s: start.elapsed().as_secs_f64(),
     })
 }
@@ -197,39 +216,23 @@ pub fn render_board_images(
     threads: usize,
     mut progress: impl FnMut(usize),
 ) -> Result<PhotoSetSummary, PhotoError> {
-    let start = Instant::now();
-    if poses.is_empty() {
-        return Err(PhotoError::NoPoses);
-    }
     check_lens(lens)?;
-    std::fs::create_dir_all(out).map_err(|source| PhotoError::Io {
-        path: out.to_owned(),
-        source,
-    })?;
     let renderer = BoardRenderer::new(lens, board.clone()).with_threads(threads);
-    let mut render_s = 0.0;
     let mut csv = String::from("image,x_m,y_m,z_m,qx,qy,qz,qw\n");
-    for (i, pose) in poses.iter().enumerate() {
+    let summary = render_set(lens, poses.len(), out, &mut progress, |i, name| {
+        let pose = &poses[i];
         let (look_seed, noise_seed) = photo_seeds(seed, i);
-        let t = Instant::now();
         let rgb = renderer.render(pose, &PhotoLook::seeded(look_seed), noise_seed);
-        render_s += t.elapsed().as_secs_f64();
-        let name = photo_file_name(i);
-        write_png(&out.join(&name), lens.width, lens.height, &rgb)?;
         let [x, y, z] = pose.t_c_b;
         let [qx, qy, qz, qw] = quaternion_xyzw(&pose.r_c_b);
         csv.push_str(&format!(
             "{name},{x:.9},{y:.9},{z:.9},{qx:.12},{qy:.12},{qz:.12},{qw:.12}\n"
         ));
-        progress(i + 1);
-    }
+        Ok(rgb)
+    })?;
     let path = out.join(BOARDS_CSV);
     std::fs::write(&path, csv).map_err(|source| PhotoError::Io { path, source })?;
-    Ok(PhotoSetSummary {
-        photos: poses.len(),
-        render_s_per_photo: render_s / poses.len() as f64,
-        wall_s: start.elapsed().as_secs_f64(),
-    })
+    Ok(summary)
 }
 
 /// Query poses for a simulated run: `n` draws of the benchmark's distribution along the cart's
